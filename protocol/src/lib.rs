@@ -1,0 +1,61 @@
+//! Wire types, service names and QoS shared by `trocar-sim`, `trocard` and `trocarctl`.
+//!
+//! Every sample is a fixed-size `#[repr(C)]` struct that crosses process boundaries through
+//! iceoryx2 shared memory. Each one starts with a `version: u32` field that must equal
+//! [`PROTOCOL_VERSION`]; receivers reject any other value. Joint vectors are fixed arrays of
+//! [`MAX_JOINTS`] entries of which the first `n` are used. This crate holds no control logic,
+//! only the types, their checked constructors/accessors, service naming and QoS constants.
+//! See `docs/protocol.md` for units, sizes and the plant handshake.
+
+#![warn(missing_docs)]
+
+mod command;
+mod error;
+mod event;
+mod joint_state;
+mod lifecycle;
+mod names;
+pub mod qos;
+mod status;
+mod telemetry;
+mod text;
+mod torque_command;
+
+pub use command::{
+    COMMAND_PAYLOAD_CAPACITY, COMMAND_REASON_CAPACITY, CommandKind, CommandRequest, CommandResponse,
+};
+pub use error::{NameError, ProtocolError};
+pub use event::{EVENT_MESSAGE_CAPACITY, Event, EventKind};
+pub use joint_state::JointState;
+pub use lifecycle::LifecycleState;
+pub use names::{MAX_PREFIX_LEN, ServiceNames, validate_prefix};
+pub use status::{STATUS_NAME_CAPACITY, Status};
+pub use telemetry::Telemetry;
+pub use torque_command::TorqueCommand;
+
+/// Version of the wire format; carried in every sample's `version` field. Bumped on any
+/// change of a sample's layout or of the meaning of a field or flag.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Capacity of every joint vector in a sample (the Panda uses 7); `n` says how many are used.
+pub const MAX_JOINTS: usize = 8;
+
+/// Capacity of the virtual-mechanism coordinate vector `z_c` in [`Telemetry`].
+pub const MAX_COORDS: usize = 16;
+
+/// Reads `CLOCK_MONOTONIC`, ns. Every `t_ns` field of this protocol uses this clock, so times
+/// taken by different processes on one host compare directly. Returns 0 if the clock fails.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec and CLOCK_MONOTONIC always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as u64)
+}

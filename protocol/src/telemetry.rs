@@ -1,0 +1,175 @@
+//! `Telemetry`: one sample per controller tick, for recorders and monitors.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::text::{check_count, check_version, copy_vectors};
+use crate::{LifecycleState, MAX_COORDS, MAX_JOINTS, PROTOCOL_VERSION, ProtocolError};
+
+/// Everything the control daemon knows about one tick, published after the torque.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("trocar::Telemetry")]
+pub struct Telemetry {
+    /// Must equal [`PROTOCOL_VERSION`].
+    pub version: u32,
+    /// Number of joints used in the joint arrays, `<= MAX_JOINTS`.
+    pub n: u32,
+    /// Number of mechanism coordinates used in `z_c`, `<= MAX_COORDS`.
+    pub n_coords: u32,
+    /// Bit set of `Telemetry::FLAG_*`.
+    pub status_flags: u32,
+    /// `seq` of the [`crate::JointState`] this tick answered.
+    pub plant_seq: u64,
+    /// Controller tick counter since the daemon started.
+    pub tick: u64,
+    /// Ticks so far that found no new joint state in time (daemon-side misses).
+    pub misses: u64,
+    /// `t_ns` of the answered joint state (plant publish time), ns, `CLOCK_MONOTONIC`.
+    pub t_state_ns: u64,
+    /// When the daemon received that joint state, ns, `CLOCK_MONOTONIC`.
+    pub t_receive_ns: u64,
+    /// When the controller finished computing, ns, `CLOCK_MONOTONIC`.
+    pub t_compute_ns: u64,
+    /// When the torque command was published, ns, `CLOCK_MONOTONIC`.
+    pub t_publish_ns: u64,
+    /// Duration of the controller computation, ns.
+    pub compute_ns: u64,
+    /// Id of the active mechanism (0: none).
+    pub mechanism_id: u64,
+    /// Id of the active gain set (0: none).
+    pub gain_set_id: u64,
+    /// [`LifecycleState`] code.
+    pub lifecycle: u8,
+    /// Zero; keeps the following fields 8-byte aligned.
+    pub reserved: [u8; 7],
+    /// Energy stored in the virtual mechanism (springs, inerters, virtual masses), J.
+    pub energy: f64,
+    /// Power flowing from the virtual mechanism into the robot, `qd · tau`, W.
+    pub power: f64,
+    /// Joint positions used this tick, rad.
+    pub q: [f64; MAX_JOINTS],
+    /// Joint velocities used this tick, rad/s.
+    pub qd: [f64; MAX_JOINTS],
+    /// Torque commanded after the safety stage, N·m.
+    pub tau: [f64; MAX_JOINTS],
+    /// Torque the controller asked for before the safety stage, N·m.
+    pub tau_raw: [f64; MAX_JOINTS],
+    /// Virtual mechanism coordinates `z_c` (units per coordinate: m or rad).
+    pub z_c: [f64; MAX_COORDS],
+}
+
+impl Telemetry {
+    /// The safety stage changed the torque (`tau != tau_raw`).
+    pub const FLAG_SAFETY_LIMITED: u32 = 1 << 0;
+    /// The controller ran on a stale joint state (no new sample this tick).
+    pub const FLAG_STALE_STATE: u32 = 1 << 1;
+    /// The answered joint state carried [`crate::JointState::FLAG_FAULT`].
+    pub const FLAG_PLANT_FAULT: u32 = 1 << 2;
+    /// A gain set or mechanism was swapped in at the start of this tick.
+    pub const FLAG_SWAPPED: u32 = 1 << 3;
+    /// The tick took longer than its budget.
+    pub const FLAG_OVERRUN: u32 = 1 << 4;
+    /// The controller output was not finite and was replaced by the safe torque.
+    pub const FLAG_NON_FINITE: u32 = 1 << 5;
+
+    /// An all-zero sample with `version = PROTOCOL_VERSION`, no joints, no coordinates.
+    pub const fn zeroed() -> Self {
+        Self {
+            version: PROTOCOL_VERSION,
+            n: 0,
+            n_coords: 0,
+            status_flags: 0,
+            plant_seq: 0,
+            tick: 0,
+            misses: 0,
+            t_state_ns: 0,
+            t_receive_ns: 0,
+            t_compute_ns: 0,
+            t_publish_ns: 0,
+            compute_ns: 0,
+            mechanism_id: 0,
+            gain_set_id: 0,
+            lifecycle: 0,
+            reserved: [0; 7],
+            energy: 0.0,
+            power: 0.0,
+            q: [0.0; MAX_JOINTS],
+            qd: [0.0; MAX_JOINTS],
+            tau: [0.0; MAX_JOINTS],
+            tau_raw: [0.0; MAX_JOINTS],
+            z_c: [0.0; MAX_COORDS],
+        }
+    }
+
+    /// Overwrites `n` and the joint arrays `q` (rad), `qd` (rad/s), `tau`, `tau_raw` (N·m),
+    /// all of one length `<= MAX_JOINTS`; no allocation.
+    pub fn set_joints(
+        &mut self,
+        q: &[f64],
+        qd: &[f64],
+        tau: &[f64],
+        tau_raw: &[f64],
+    ) -> Result<(), ProtocolError> {
+        self.n = copy_vectors(
+            &mut [&mut self.q, &mut self.qd, &mut self.tau, &mut self.tau_raw],
+            &[("q", q), ("qd", qd), ("tau", tau), ("tau_raw", tau_raw)],
+        )?;
+        Ok(())
+    }
+
+    /// Overwrites `n_coords` and `z_c` (dim `<= MAX_COORDS`); no allocation.
+    pub fn set_z_c(&mut self, z_c: &[f64]) -> Result<(), ProtocolError> {
+        self.n_coords = copy_vectors(&mut [&mut self.z_c], &[("z_c", z_c)])?;
+        Ok(())
+    }
+
+    /// Checks `version`, `n`, `n_coords`; returns `(n, n_coords)`.
+    pub fn check(&self) -> Result<(usize, usize), ProtocolError> {
+        check_version("Telemetry", self.version)?;
+        Ok((
+            check_count("Telemetry.n", self.n, MAX_JOINTS)?,
+            check_count("Telemetry.n_coords", self.n_coords, MAX_COORDS)?,
+        ))
+    }
+
+    /// Used joint positions (dim `n`), rad.
+    pub fn q(&self) -> Result<&[f64], ProtocolError> {
+        Ok(&self.q[..self.check()?.0])
+    }
+
+    /// Used joint velocities (dim `n`), rad/s.
+    pub fn qd(&self) -> Result<&[f64], ProtocolError> {
+        Ok(&self.qd[..self.check()?.0])
+    }
+
+    /// Used commanded torques after safety (dim `n`), N·m.
+    pub fn tau(&self) -> Result<&[f64], ProtocolError> {
+        Ok(&self.tau[..self.check()?.0])
+    }
+
+    /// Used raw controller torques (dim `n`), N·m.
+    pub fn tau_raw(&self) -> Result<&[f64], ProtocolError> {
+        Ok(&self.tau_raw[..self.check()?.0])
+    }
+
+    /// Used mechanism coordinates (dim `n_coords`).
+    pub fn z_c(&self) -> Result<&[f64], ProtocolError> {
+        Ok(&self.z_c[..self.check()?.1])
+    }
+
+    /// Decoded lifecycle state.
+    pub const fn lifecycle(&self) -> Result<LifecycleState, ProtocolError> {
+        LifecycleState::from_u8(self.lifecycle)
+    }
+
+    /// True when every bit of `flag` is set in `status_flags`.
+    pub const fn has(&self, flag: u32) -> bool {
+        self.status_flags & flag == flag
+    }
+}
+
+impl Default for Telemetry {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}

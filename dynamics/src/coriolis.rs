@@ -71,7 +71,7 @@ pub fn coriolis_matrix<'a>(
         w.b_aa = b_aa;
     }
     if model.branched {
-        data.c.fill(0.0);
+        data.c.as_mut_slice().fill(0.0);
     }
     let c = &mut data.c.as_mut_slice()[..n * n];
     for i in (1..nb).rev() {

@@ -25,7 +25,7 @@ pub fn crba<'a>(model: &Model, data: &'a mut Data, q: &[f64]) -> &'a DMatrix<f64
         w.ic = body.inertia;
     }
     if model.branched {
-        m.fill(0.0);
+        m.as_mut_slice().fill(0.0);
     }
     let ms = &mut m.as_mut_slice()[..n * n];
     for i in (1..nb).rev() {

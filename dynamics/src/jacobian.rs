@@ -56,7 +56,7 @@ fn support_path(model: &Model, data: &Data, mut j: usize, mut f: impl FnMut(usiz
 pub fn frame_jacobian(model: &Model, data: &Data, frame: FrameId, jac: &mut Matrix6xX<f64>) {
     debug_assert!(data.fits(model), "Data was created for another model");
     debug_assert_eq!(jac.ncols(), model.nv(), "jac must be 6 x nv");
-    jac.fill(0.0);
+    jac.as_mut_slice().fill(0.0);
     let (b, p) = frame_origin(data, frame);
     let cols = jac.as_mut_slice();
     support_path(model, data, b, |c, body, axis, origin| {
@@ -84,7 +84,7 @@ pub fn point_jacobian(
 ) {
     debug_assert!(data.fits(model), "Data was created for another model");
     debug_assert_eq!(jac.ncols(), model.nv(), "jac must be 3 x nv");
-    jac.fill(0.0);
+    jac.as_mut_slice().fill(0.0);
     let p = (data.frame_placement(frame) * nalgebra::Point3::from(*point_in_frame)).coords;
     let cols = jac.as_mut_slice();
     support_path(

@@ -1,0 +1,16 @@
+//! `trocar-sim`: a simulated robot that streams [`trocar_protocol::JointState`] and takes
+//! [`trocar_protocol::TorqueCommand`] over iceoryx2, like a torque-controlled arm at 1 kHz.
+//!
+//! * [`plant`]: the pure dynamics integrator (no IPC), reusable in-process;
+//! * [`disturbance`]: scripted external wrenches;
+//! * [`config`]: TOML configuration and command-line flags;
+//! * [`ports`]: every iceoryx2 builder call of the simulator;
+//! * [`run`]: the `lockstep` and `realtime` loops and the exit summary.
+
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod disturbance;
+pub mod plant;
+pub mod ports;
+pub mod run;

@@ -1,0 +1,151 @@
+//! Small allocation-free linear algebra used on the control path: the condition number of a
+//! preallocated matrix by one-sided Jacobi SVD, and skew matrices.
+
+use nalgebra::DMatrix;
+#[cfg(test)]
+use nalgebra::{Matrix3, Vector3};
+
+/// Skew-symmetric matrix `[v]x` with `[v]x w = v x w`.
+#[cfg(test)]
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Workspace for the condition number of an `r x c` matrix without allocating per call.
+#[derive(Debug, Clone)]
+pub struct ConditionWorkspace {
+    /// Tall copy (`max(r,c) x min(r,c)`) orthogonalised in place.
+    work: DMatrix<f64>,
+    transpose: bool,
+}
+
+impl ConditionWorkspace {
+    /// Workspace for matrices of shape `rows x cols` (allocates once).
+    pub fn new(rows: usize, cols: usize) -> Self {
+        let transpose = rows < cols;
+        let (r, c) = if transpose {
+            (cols, rows)
+        } else {
+            (rows, cols)
+        };
+        ConditionWorkspace {
+            work: DMatrix::zeros(r, c),
+            transpose,
+        }
+    }
+
+    /// 2-norm condition number `sigma_max / sigma_min` over the `min(rows, cols)` singular
+    /// values of `a` (must have the shape given to `new`); `inf` if rank deficient, NaN if
+    /// `a` is not finite. One-sided (Hestenes) Jacobi; no allocation.
+    pub fn condition(&mut self, a: &DMatrix<f64>) -> f64 {
+        let (r, c) = self.work.shape();
+        if self.transpose {
+            debug_assert_eq!(a.shape(), (c, r));
+            for i in 0..r {
+                for j in 0..c {
+                    self.work[(i, j)] = a[(j, i)];
+                }
+            }
+        } else {
+            debug_assert_eq!(a.shape(), (r, c));
+            self.work.copy_from(a);
+        }
+        if !self.work.iter().all(|x| x.is_finite()) {
+            return f64::NAN;
+        }
+        if c == 0 {
+            return 1.0;
+        }
+        let w = &mut self.work;
+        for _sweep in 0..80 {
+            let mut rotated = false;
+            for p in 0..c {
+                for q in (p + 1)..c {
+                    let (mut alpha, mut beta, mut gamma) = (0.0, 0.0, 0.0);
+                    for i in 0..r {
+                        let (x, y) = (w[(i, p)], w[(i, q)]);
+                        alpha += x * x;
+                        beta += y * y;
+                        gamma += x * y;
+                    }
+                    if gamma == 0.0 || gamma.abs() <= 1e-15 * (alpha * beta).sqrt() {
+                        continue;
+                    }
+                    rotated = true;
+                    let zeta = (beta - alpha) / (2.0 * gamma);
+                    let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                    let cs = 1.0 / (1.0 + t * t).sqrt();
+                    let sn = cs * t;
+                    for i in 0..r {
+                        let (x, y) = (w[(i, p)], w[(i, q)]);
+                        w[(i, p)] = cs * x - sn * y;
+                        w[(i, q)] = sn * x + cs * y;
+                    }
+                }
+            }
+            if !rotated {
+                break;
+            }
+        }
+        let (mut smax, mut smin) = (0.0_f64, f64::INFINITY);
+        for j in 0..c {
+            let s = w.column(j).norm();
+            smax = smax.max(s);
+            smin = smin.min(s);
+        }
+        if smin == 0.0 {
+            f64::INFINITY
+        } else {
+            smax / smin
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn condition_matches_nalgebra_svd() {
+        let mut seed = 7;
+        for &(r, c) in &[(8, 8), (10, 10), (3, 7), (7, 3), (1, 4), (5, 5)] {
+            let mut a = DMatrix::from_fn(r, c, |_, _| lcg(&mut seed));
+            // make it badly conditioned along one direction
+            for i in 0..r {
+                a[(i, 0)] = a[(i, 1)] + 1e-4 * a[(i, 0)];
+            }
+            let sv = a.clone().svd(false, false).singular_values;
+            let expected = sv.max() / sv.min();
+            let mut ws = ConditionWorkspace::new(r, c);
+            let got = ws.condition(&a);
+            assert!(
+                (got - expected).abs() <= 1e-8 * expected,
+                "{r}x{c}: {got} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn condition_of_singular_and_nan() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 4.0]);
+        let mut ws = ConditionWorkspace::new(2, 2);
+        assert!(ws.condition(&a) > 1e15);
+        let b = DMatrix::from_row_slice(2, 2, &[1.0, f64::NAN, 2.0, 4.0]);
+        assert!(ws.condition(&b).is_nan());
+    }
+
+    #[test]
+    fn skew_is_cross_product() {
+        let v = Vector3::new(0.3, -1.2, 2.0);
+        let w = Vector3::new(-0.7, 0.1, 0.5);
+        assert!((skew(&v) * w - v.cross(&w)).norm() < 1e-15);
+    }
+}

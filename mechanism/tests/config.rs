@@ -110,14 +110,14 @@ fn paper_tables_in_order() {
         rr.spring(5),
         trocar_mechanism::Spring::Deadzone {
             rest: 0.0,
-            width: 0.030
+            width: 0.015
         }
     );
     assert_eq!(
         rr.spring(6),
         trocar_mechanism::Spring::Deadzone {
             rest: 0.0,
-            width: 0.030
+            width: 0.015
         }
     );
     assert_eq!(rr.spring(7), trocar_mechanism::Spring::Linear { rest: 0.0 });

@@ -1,0 +1,230 @@
+//! What the user asks of a synthesis: weights, performance level, gain bound, control rate.
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::error::SynthesisError;
+
+/// Output weight `W1` or `W2` (dim `m x m`, `m` = rows of `J_d`): a scalar times identity,
+/// a diagonal, or a full matrix given row by row. Units: 1/m (or 1/rad) for `W1`, s/m for `W2`
+/// if the performance output is to be dimensionless.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Weight {
+    /// `w * I`.
+    Scalar(f64),
+    /// `diag(w)`, one entry per exogenous output.
+    Diagonal(Vec<f64>),
+    /// Full matrix, outer vector = rows.
+    Full(Vec<Vec<f64>>),
+}
+
+impl Weight {
+    /// The weight as an `m x m` matrix; errors if the stored size is not `m`.
+    pub fn to_matrix(&self, m: usize, which: &'static str) -> Result<DMatrix<f64>, SynthesisError> {
+        let bad = |rows: usize, cols: usize| SynthesisError::BadDimensions {
+            pose: "(specification)".into(),
+            what: which,
+            got_rows: rows,
+            got_cols: cols,
+            expected: format!("{m}x{m} (rows of J_d)"),
+        };
+        let w = match self {
+            Weight::Scalar(s) => DMatrix::identity(m, m) * *s,
+            Weight::Diagonal(d) => {
+                if d.len() != m {
+                    return Err(bad(d.len(), d.len()));
+                }
+                DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(d))
+            }
+            Weight::Full(rows) => {
+                if rows.len() != m || rows.iter().any(|r| r.len() != m) {
+                    let cols = rows.first().map_or(0, Vec::len);
+                    return Err(bad(rows.len(), cols));
+                }
+                DMatrix::from_fn(m, m, |i, j| rows[i][j])
+            }
+        };
+        if let Some(v) = w.iter().find(|v| !v.is_finite()) {
+            return Err(SynthesisError::InvalidSpec {
+                field: which,
+                value: format!("{v}"),
+                reason: "weights must be finite",
+            });
+        }
+        Ok(w)
+    }
+}
+
+/// How the performance level `gamma` (L2 gain from `F_d` to the weighted output) is treated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GammaMode {
+    /// Feasibility at this `gamma` (dimensionless if the weights make `e` a force-like
+    /// quantity); the point is selected by the least-gain objective (see `docs/synthesis.md`).
+    Fixed(f64),
+    /// Minimise `gamma`; requires [`SynthesisSpec::gain_bound`].
+    Minimize,
+}
+
+/// Upper bounds on every stiffness and damping (`|k_j| <= k_max`, `|c_j| <= c_max`).
+/// Units: those of the spring coordinates (N/m or N·m/rad; N·s/m or N·m·s/rad).
+/// Imposed through the convex inner approximation `(k_j/k_max)^2 + (c_j/c_max)^2 <= 1`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GainBound {
+    /// Largest stiffness.
+    pub k_max: f64,
+    /// Largest damping.
+    pub c_max: f64,
+}
+
+/// How the control rate enters the synthesis (only used when `control_rate_hz` is set).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SamplingDesign {
+    /// Ignore the rate in the LMI; the sampled-data check still certifies the result.
+    Certify,
+    /// Pole-region LMI `A_cl Q + Q A_cl^T + 2 alpha Q >= 0` (every pole right of `-alpha`),
+    /// `alpha` in 1/s; `None` takes [`crate::alpha_for_rate`]. If the sampled-data check
+    /// fails, `alpha` is halved and the LMI solved again, up to `retries` times.
+    PoleRegion {
+        /// Bound on the fastest decay rate, 1/s.
+        alpha: Option<f64>,
+        /// Halvings of `alpha` tried when the sampled-data check fails.
+        retries: u32,
+    },
+}
+
+/// Interior-point solver settings (fixed for reproducibility; equilibration stays off).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SolverSettings {
+    /// Iteration limit.
+    pub max_iter: u32,
+    /// Absolute and relative duality-gap and feasibility tolerance.
+    pub tol: f64,
+    /// Print the solver log.
+    pub verbose: bool,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 200,
+            tol: 1e-8,
+            verbose: false,
+        }
+    }
+}
+
+/// Full synthesis specification.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SynthesisSpec {
+    /// Weight on the exogenous positions `z_d` (dim `m x m`).
+    pub w1: Weight,
+    /// Weight on the exogenous velocities `zdot_d` (dim `m x m`); zero drops those outputs.
+    pub w2: Weight,
+    /// Performance level handling.
+    pub gamma: GammaMode,
+    /// Bound on the gains; required by [`GammaMode::Minimize`].
+    pub gain_bound: Option<GainBound>,
+    /// Control rate, Hz; enables the sampled-data certification (and design, see `sampling`).
+    pub control_rate_hz: Option<f64>,
+    /// How the control rate enters the LMI.
+    pub sampling: SamplingDesign,
+    /// Samples of state-to-torque delay of the controller (see `docs/synthesis.md`; 1 = the
+    /// torque answering state `k` is held over `[k+1, k+2)`).
+    pub delay_samples: usize,
+    /// Floor on the closed-loop decay rate, 1/s: every pole has real part `< -min_decay`
+    /// (springs that the performance output does not see would otherwise get gains of the
+    /// order of `eps`). 0 disables it.
+    pub min_decay: f64,
+    /// Margin of the strict LMIs (`Q >= eps I`, `-M_i >= eps I`), dimensionless.
+    pub eps: f64,
+    /// Largest accepted 2-norm condition number of `J_c` at a design pose.
+    pub max_cond_jc: f64,
+    /// Solver settings.
+    pub solver: SolverSettings,
+}
+
+impl Default for SynthesisSpec {
+    fn default() -> Self {
+        Self {
+            w1: Weight::Scalar(20.0),
+            w2: Weight::Scalar(0.0),
+            gamma: GammaMode::Fixed(1.0),
+            gain_bound: None,
+            control_rate_hz: None,
+            sampling: SamplingDesign::PoleRegion {
+                alpha: None,
+                retries: 3,
+            },
+            delay_samples: 1,
+            min_decay: 0.1,
+            eps: 1e-6,
+            max_cond_jc: 1e10,
+            solver: SolverSettings::default(),
+        }
+    }
+}
+
+impl SynthesisSpec {
+    /// Checks ranges of the scalar fields.
+    pub fn validate(&self) -> Result<(), SynthesisError> {
+        let bad = |field: &'static str, value: f64, reason: &'static str| {
+            Err(SynthesisError::InvalidSpec {
+                field,
+                value: format!("{value}"),
+                reason,
+            })
+        };
+        if let GammaMode::Fixed(g) = self.gamma
+            && !(g.is_finite() && g > 0.0)
+        {
+            return bad("gamma", g, "must be finite and > 0");
+        }
+        if self.gamma == GammaMode::Minimize && self.gain_bound.is_none() {
+            return Err(SynthesisError::InvalidSpec {
+                field: "gain_bound",
+                value: "none".into(),
+                reason: "minimising gamma needs a bound on the gains (it drives them to infinity)",
+            });
+        }
+        if let Some(b) = self.gain_bound {
+            if !(b.k_max.is_finite() && b.k_max > 0.0) {
+                return bad("gain_bound.k_max", b.k_max, "must be finite and > 0");
+            }
+            if !(b.c_max.is_finite() && b.c_max > 0.0) {
+                return bad("gain_bound.c_max", b.c_max, "must be finite and > 0");
+            }
+        }
+        if let Some(r) = self.control_rate_hz
+            && !(r.is_finite() && r > 0.0)
+        {
+            return bad("control_rate_hz", r, "must be finite and > 0");
+        }
+        if let SamplingDesign::PoleRegion { alpha: Some(a), .. } = self.sampling
+            && !(a.is_finite() && a > 0.0)
+        {
+            return bad("sampling.alpha", a, "must be finite and > 0");
+        }
+        if !(self.min_decay.is_finite() && self.min_decay >= 0.0) {
+            return bad("min_decay", self.min_decay, "must be finite and >= 0");
+        }
+        if let SamplingDesign::PoleRegion { alpha: Some(a), .. } = self.sampling
+            && a <= self.min_decay
+        {
+            return bad("sampling.alpha", a, "must exceed min_decay");
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return bad("eps", self.eps, "must be finite and > 0");
+        }
+        if !(self.max_cond_jc.is_finite() && self.max_cond_jc > 1.0) {
+            return bad("max_cond_jc", self.max_cond_jc, "must be finite and > 1");
+        }
+        if !(self.solver.tol.is_finite() && self.solver.tol > 0.0) {
+            return bad("solver.tol", self.solver.tol, "must be finite and > 0");
+        }
+        Ok(())
+    }
+}

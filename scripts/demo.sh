@@ -1,7 +1,116 @@
 #!/usr/bin/env bash
-# The main job: builds the release binaries and prints the robot model report.
+# The main job: builds the release binaries and runs the closed-loop demo on the simulator.
+#
+#  1. trocar-sim (lockstep, 8 kHz, Panda with instrument at the paper's centre pose) and
+#     trocard (config/trocard.toml: Prismatic Extension, Table 1 gains, eight curve);
+#  2. live swaps with trocarctl while the loop runs: Virtual Instrument, then relaxed RCM;
+#  3. trocard at 1 kHz (the Panda's rate, holding the joints) refuses the paper's Table 1
+#     gains: unstable there with a zero-order hold and one sample of delay;
+#  4. a report made from what the daemon published (telemetry, events, status).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo build --release -p trocar-tools
-./target/release/trocarctl model info --urdf models/panda_instrument.urdf
+export OPENBLAS_NUM_THREADS=1
+cargo build --release --workspace --bins
+BIN="${CARGO_TARGET_DIR:-target}/release"
+"$BIN/trocarctl" model info --urdf models/panda_instrument.urdf
+
+WORK="$(mktemp -d)"
+PREFIX="demo/$$"
+PIDS=()
+cleanup() {
+    for p in "${PIDS[@]}"; do kill "$p" 2>/dev/null || true; done
+    wait 2>/dev/null || true
+}
+trap cleanup EXIT
+
+say() { printf '\n=== %s\n' "$*"; }
+ctl() { "$BIN/trocarctl" "$@" --prefix "$PREFIX"; }
+# Plant step the daemon last answered (from its status).
+plant_seq() {
+    ctl status --json 2>/dev/null | sed -n 's/.*"plant_seq": \([0-9]*\).*/\1/p'
+}
+wait_seq() {
+    local target=$1 seq=0
+    for _ in $(seq 1 6000); do
+        seq="$(plant_seq)"
+        if [ -n "$seq" ] && [ "$seq" -ge "$target" ]; then return 0; fi
+        sleep 0.05
+    done
+    echo "demo: the plant never reached step $target" >&2
+    return 1
+}
+
+RATE=8000
+DURATION=24
+say "trocard (config/trocard.toml, prefix $PREFIX) and trocar-sim (lockstep, $RATE Hz, $DURATION s of plant time)"
+"$BIN/trocard" --config config/trocard.toml --prefix "$PREFIX" >"$WORK/trocard.log" 2>&1 &
+DAEMON=$!
+PIDS+=("$DAEMON")
+"$BIN/trocarctl" watch --prefix "$PREFIX" --idle 3 --timeout 120 --urdf models/panda_instrument.urdf \
+    >"$WORK/report.txt" 2>"$WORK/watch.err" &
+WATCH=$!
+PIDS+=("$WATCH")
+"$BIN/trocarctl" watch --prefix "$PREFIX" --idle 3 --timeout 120 --urdf models/panda_instrument.urdf --json \
+    >"$WORK/report.json" 2>/dev/null &
+WATCH_JSON=$!
+PIDS+=("$WATCH_JSON")
+"$BIN/trocar-sim" --config deploy/sim.toml --prefix "$PREFIX" --rate "$RATE" --duration "$DURATION" \
+    --summary "$WORK/sim.json" >"$WORK/sim.log" 2>&1 &
+SIM=$!
+PIDS+=("$SIM")
+
+wait_seq $((RATE * 1))
+ctl status
+
+wait_seq $((RATE * 8))
+say "t = 8 s: hot-swap to the Virtual Instrument (paper Table 2, W1 = 20 I)"
+ctl mechanism swap virtual_instrument --gains paper_vi_w20
+
+wait_seq $((RATE * 15))
+say "t = 15 s: hot-swap to the relaxed RCM (mechanism and gain files)"
+ctl mechanism swap config/mechanisms/relaxed_rcm.toml --gains config/gains/paper_relaxed_rcm.toml
+
+wait_seq $((RATE * 20))
+say "t = 20 s: a gain set that is not passive (negative damping) is refused; nothing changes"
+sed 's/^tip_x .*/tip_x      = { k = 2500.0  , c = -40.0    }/' config/gains/paper_relaxed_rcm.toml >"$WORK/bad.toml"
+ctl gains set "$WORK/bad.toml" || echo "(trocarctl exit status $?)"
+ctl gains get
+
+wait "$SIM" || true
+say "plant finished"
+tail -n 1 "$WORK/sim.log"
+wait "$WATCH" || true
+wait "$WATCH_JSON" || true
+ctl status
+kill -TERM "$DAEMON"
+wait "$DAEMON" && echo "trocard exited cleanly (status 0)"
+
+say "trocard at 1 kHz (joint hold) is asked for the paper's Table 1 gains"
+cat >"$WORK/trocard-1k.toml" <<EOF
+prefix = "$PREFIX/1k"
+rate_hz = 1000.0
+model = "$PWD/models/panda_instrument.urdf"
+[controller]
+mechanism = "joint_hold"
+EOF
+"$BIN/trocard" --config "$WORK/trocard-1k.toml" >"$WORK/trocard-1k.log" 2>&1 &
+D1K=$!
+PIDS+=("$D1K")
+"$BIN/trocar-sim" --config deploy/sim.toml --prefix "$PREFIX/1k" --rate 1000 --duration 20 \
+    >"$WORK/sim-1k.log" 2>&1 &
+S1K=$!
+PIDS+=("$S1K")
+for _ in $(seq 1 600); do
+    "$BIN/trocarctl" status --prefix "$PREFIX/1k" 2>/dev/null | grep -q '^trocard.*running' && break
+    sleep 0.05
+done
+"$BIN/trocarctl" mechanism swap prismatic_extension --gains paper_pe_w20 --prefix "$PREFIX/1k" \
+    || echo "(trocarctl exit status $?: refused, the 1 kHz loop keeps running)"
+"$BIN/trocarctl" status --prefix "$PREFIX/1k"
+kill -TERM "$D1K" "$S1K" 2>/dev/null || true
+wait "$D1K" 2>/dev/null || true
+
+say "report (from the daemon's telemetry, events and status)"
+cat "$WORK/report.txt"
+echo "(JSON: $WORK/report.json; logs: $WORK)"

@@ -1,1 +1,30 @@
-//! Work in progress: see ARCHITECTURE.md.
+//! Closed-loop reference simulation of a virtual-mechanism controller on the rigid-body
+//! plant, in-process: the paper's eight-curve experiment (Larby & Forni §6), its metrics,
+//! CSV/JSON outputs and PNG figures.
+//!
+//! * [`trajectory`]: reference `r(t)` (the eight curve, holds, smooth ramp-in);
+//! * [`config`]: run settings (continuous or sampled controller, delay, sub-step, windows);
+//! * [`run`]: the simulation loop and its geometry helpers;
+//! * [`metrics`], [`series`]: what a run measures and records;
+//! * [`plot`]: PNG figures in the layout of the paper's figures;
+//! * [`stability`]: lowest stable control rate by simulation;
+//! * [`output`]: the files written to an output directory;
+//! * [`paper`]: the paper's four cases and the comparison table.
+
+pub mod config;
+pub mod error;
+pub mod metrics;
+pub mod output;
+pub mod paper;
+pub mod plot;
+pub mod run;
+pub mod series;
+pub mod stability;
+pub mod trajectory;
+
+pub use config::{ControlMode, DivergenceLimits, ExperimentConfig};
+pub use error::ExperimentError;
+pub use metrics::{Metric, RunSummary};
+pub use run::{RunResult, run};
+pub use series::{Sample, TimeSeries};
+pub use trajectory::Trajectory;

@@ -220,8 +220,7 @@ impl Layout {
     }
 }
 
-/// Adds `sign * Q` (the structured 2n x 2n block) at offset `(r0, c0)` with `r0 == c0`
-/// (diagonal placement).
+/// Adds `sign * Q` (the structured 2n x 2n block) on the diagonal, rows/columns from `off`.
 fn add_q(f: &mut SymAffine, lay: &Layout, off: usize, sign: f64) {
     let n = lay.n;
     for j in 0..n {

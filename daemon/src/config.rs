@@ -1,0 +1,609 @@
+//! The daemon configuration (`trocard.toml`): schema, defaults and validation.
+//!
+//! Every value is checked once at load time (and again on `SIGHUP` reload); an error names
+//! the key (`limits.ramp_s`), the value and what is allowed. Relative paths are resolved
+//! against the directory of the configuration file. The schema is documented in
+//! `docs/daemon.md`.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::rt::RtSettings;
+
+/// A configuration value that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// The TOML does not match the schema (the parser message names the key and line).
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// File (or `<string>`).
+        path: PathBuf,
+        /// Parser message.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("config `{key}`: {message}")]
+    Invalid {
+        /// Key at fault, dotted (`timing.wait`).
+        key: &'static str,
+        /// What is wrong, with the value.
+        message: String,
+    },
+}
+
+fn invalid(key: &'static str, message: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key,
+        message: message.into(),
+    }
+}
+
+/// How the RT thread waits for the next joint state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitStrategy {
+    /// Busy-poll the subscriber (lowest latency, one core at 100 %; never with SCHED_FIFO).
+    Spin,
+    /// Block on the plant's `joint_state_ready` event (woken by the plant's notifier).
+    #[default]
+    Event,
+    /// Sleep until shortly before the next expected sample, then poll.
+    Predictive,
+}
+
+impl WaitStrategy {
+    /// Name as written in the configuration.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Spin => "spin",
+            Self::Event => "event",
+            Self::Predictive => "predictive",
+        }
+    }
+}
+
+/// A reference trajectory for the instrument tip, world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum ReferenceConfig {
+    /// The paper's eight curve `r(t) = [0.45 + 0.05 sin(2πt/5), 0, 0.15 + 0.025 sin(2πt/10)]` m.
+    #[default]
+    Eight,
+    /// Hold the reference where it is when the command arrives.
+    Hold,
+    /// Move to a fixed point `[x, y, z]`, m, world frame.
+    Point([f64; 3]),
+}
+
+/// Kind of reference as written in `[reference] kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceKind {
+    /// See [`ReferenceConfig::Eight`].
+    #[default]
+    Eight,
+    /// See [`ReferenceConfig::Hold`].
+    Hold,
+    /// See [`ReferenceConfig::Point`]; needs `position`.
+    Point,
+}
+
+/// `[controller]`: what runs at start-up.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// Mechanism preset name (`prismatic_extension`, `virtual_instrument`, `relaxed_rcm`, ...).
+    pub mechanism: Option<String>,
+    /// Mechanism definition file (instead of `mechanism`).
+    pub mechanism_file: Option<PathBuf>,
+    /// Gain preset name; default: the mechanism's `default_gains`.
+    pub gains: Option<String>,
+    /// Gain set file (instead of `gains`).
+    pub gains_file: Option<PathBuf>,
+    /// Command torques as soon as the plant is seen (false: start disarmed, holding).
+    pub arm_on_start: bool,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        Self {
+            mechanism: Some("prismatic_extension".into()),
+            mechanism_file: None,
+            gains: None,
+            gains_file: None,
+            arm_on_start: true,
+        }
+    }
+}
+
+/// `[reference]`: the tip reference and how the daemon moves between references.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceSection {
+    /// The trajectory at start-up: `eight`, `hold` or `point`.
+    pub kind: ReferenceKind,
+    /// Target of `kind = "point"`, m, world frame.
+    pub position: Option<[f64; 3]>,
+    /// Blend time from the current reference (or tip) to a new trajectory, s (> 0).
+    pub transition_s: f64,
+    /// Largest mean speed of a blend to a point, m/s (> 0): far points take longer.
+    pub max_speed: f64,
+}
+
+impl Default for ReferenceSection {
+    fn default() -> Self {
+        Self {
+            kind: ReferenceKind::Eight,
+            position: None,
+            transition_s: 1.0,
+            max_speed: 0.05,
+        }
+    }
+}
+
+impl ReferenceSection {
+    /// The configured trajectory (valid after [`DaemonConfig::validate`]).
+    pub fn trajectory(&self) -> ReferenceConfig {
+        match (self.kind, self.position) {
+            (ReferenceKind::Point, Some(p)) => ReferenceConfig::Point(p),
+            (ReferenceKind::Hold, _) => ReferenceConfig::Hold,
+            _ => ReferenceConfig::Eight,
+        }
+    }
+}
+
+/// `[limits]`: what the daemon enforces on every gain set and torque.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsSection {
+    /// Largest rate of change of the controller torque, N·m/s (Franka: 1000).
+    pub rate_limit: f64,
+    /// Time over which a new gain set or mechanism is blended in, s.
+    pub ramp_s: f64,
+    /// Cap on the stiffness of a length coordinate, N/m.
+    pub k_max_linear: f64,
+    /// Cap on the stiffness of an angle coordinate, N·m/rad.
+    pub k_max_angular: f64,
+    /// Cap on the damping of a length coordinate, N·s/m.
+    pub c_max_linear: f64,
+    /// Cap on the damping of an angle coordinate, N·m·s/rad.
+    pub c_max_angular: f64,
+    /// Run the sampled-data stability check on every gain set (false: every answer says
+    /// "not checked").
+    pub sampled_stability_check: bool,
+    /// A gain set is accepted only if the sampled spectral radius is below this (<= 1; the
+    /// default 1 accepts exactly the stable ones).
+    pub max_spectral_radius: f64,
+}
+
+impl Default for LimitsSection {
+    fn default() -> Self {
+        Self {
+            rate_limit: 1000.0,
+            ramp_s: 0.2,
+            k_max_linear: 20_000.0,
+            k_max_angular: 500.0,
+            c_max_linear: 3_000.0,
+            c_max_angular: 100.0,
+            sampled_stability_check: true,
+            max_spectral_radius: 1.0,
+        }
+    }
+}
+
+/// `[hold]`: the safe-hold torque `τ = g(q) − D q̇` used while not running.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HoldSection {
+    /// Joint damping `D`, N·m·s/rad, one per joint (or one value for all), >= 0.
+    pub damping: Vec<f64>,
+    /// Add gravity compensation `g(q)`.
+    pub gravity_compensation: bool,
+}
+
+impl Default for HoldSection {
+    fn default() -> Self {
+        Self {
+            // M^-1 D dt stays below about 0.2 at 1 kHz on the Panda with instrument.
+            damping: vec![20.0, 20.0, 20.0, 20.0, 3.0, 3.0, 1.0],
+            gravity_compensation: true,
+        }
+    }
+}
+
+/// `[timing]`: waiting for samples and judging them.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimingSection {
+    /// How the RT thread waits.
+    pub wait: WaitStrategy,
+    /// No new sample for this long: safe hold (plant lost), ms.
+    pub stale_after_ms: f64,
+    /// A sample older than this when read (by `CLOCK_MONOTONIC`) is stale, ms.
+    pub max_state_age_ms: f64,
+    /// Fresh, in-order samples needed to leave safe hold.
+    pub recover_after: u32,
+    /// Samples skipped at once (seq jump) beyond which the loop re-initialises.
+    pub max_seq_gap: u64,
+    /// Predictive: wake this long before the expected sample, then poll, µs.
+    pub predictive_margin_us: f64,
+    /// Consecutive controller errors (non-finite output, singular extension) that fault.
+    pub fault_after_errors: u32,
+}
+
+impl Default for TimingSection {
+    fn default() -> Self {
+        Self {
+            wait: WaitStrategy::Event,
+            stale_after_ms: 50.0,
+            max_state_age_ms: 20.0,
+            recover_after: 10,
+            max_seq_gap: 50,
+            predictive_margin_us: 150.0,
+            fault_after_errors: 10,
+        }
+    }
+}
+
+/// `[plant]`: how the daemon treats the plant's own safety state.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSection {
+    /// Ask a faulted plant to recover (`FLAG_RECOVER`) once the daemon is ready to command
+    /// it again; false: only on an explicit `clear_fault` command.
+    pub auto_recover: bool,
+}
+
+impl Default for PlantSection {
+    fn default() -> Self {
+        Self { auto_recover: true }
+    }
+}
+
+/// The whole daemon configuration.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// Service-name prefix shared with the plant and the tools.
+    #[serde(default = "default_prefix")]
+    pub prefix: String,
+    /// Control rate the gains are checked for, Hz; the plant's period must match it.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+    /// Robot URDF (relative to this file).
+    pub model: PathBuf,
+    /// `[controller]`.
+    #[serde(default)]
+    pub controller: ControllerSection,
+    /// `[reference]`.
+    #[serde(default)]
+    pub reference: ReferenceSection,
+    /// `[limits]`.
+    #[serde(default)]
+    pub limits: LimitsSection,
+    /// `[hold]`.
+    #[serde(default)]
+    pub hold: HoldSection,
+    /// `[timing]`.
+    #[serde(default)]
+    pub timing: TimingSection,
+    /// `[plant]`.
+    #[serde(default)]
+    pub plant: PlantSection,
+    /// `[rt]`.
+    #[serde(default)]
+    pub rt: RtSettings,
+}
+
+fn default_prefix() -> String {
+    trocar_protocol::ServiceNames::DEFAULT_PREFIX.to_owned()
+}
+
+fn default_rate() -> f64 {
+    1000.0
+}
+
+fn positive(key: &'static str, v: f64, unit: &str) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("{v} {unit} must be finite and > 0")))
+    }
+}
+
+impl DaemonConfig {
+    /// Reads, parses and validates `path`; relative paths are taken from its directory.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        Self::from_toml_str(&text, path, dir)
+    }
+
+    /// Parses and validates TOML `text` (named `path` in errors); relative paths are taken
+    /// from `dir`.
+    pub fn from_toml_str(text: &str, path: &Path, dir: &Path) -> Result<Self, ConfigError> {
+        let mut cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        for p in [
+            Some(&mut cfg.model),
+            cfg.controller.mechanism_file.as_mut(),
+            cfg.controller.gains_file.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            if p.is_relative() {
+                *p = dir.join(&*p);
+            }
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value that does not need the robot model.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        trocar_protocol::validate_prefix(&self.prefix)
+            .map_err(|e| invalid("prefix", e.to_string()))?;
+        if !(self.rate_hz.is_finite() && self.rate_hz >= 1.0 && self.rate_hz <= 100_000.0) {
+            return Err(invalid(
+                "rate_hz",
+                format!("{} Hz must be in [1, 100000]", self.rate_hz),
+            ));
+        }
+        let c = &self.controller;
+        match (&c.mechanism, &c.mechanism_file) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "controller.mechanism",
+                    "give either `mechanism` (preset) or `mechanism_file`, not both",
+                ));
+            }
+            (None, None) => {
+                return Err(invalid(
+                    "controller.mechanism",
+                    "no mechanism: give `mechanism` (preset name) or `mechanism_file`",
+                ));
+            }
+            _ => {}
+        }
+        if c.gains.is_some() && c.gains_file.is_some() {
+            return Err(invalid(
+                "controller.gains",
+                "give either `gains` (preset) or `gains_file`, not both",
+            ));
+        }
+        let r = &self.reference;
+        match (r.kind, r.position) {
+            (ReferenceKind::Point, None) => {
+                return Err(invalid(
+                    "reference.position",
+                    "kind = \"point\" needs position = [x, y, z] (m)",
+                ));
+            }
+            (ReferenceKind::Point, Some(p)) if p.iter().any(|x| !x.is_finite()) => {
+                return Err(invalid(
+                    "reference.position",
+                    format!("{p:?} must be finite"),
+                ));
+            }
+            (ReferenceKind::Eight | ReferenceKind::Hold, Some(_)) => {
+                return Err(invalid(
+                    "reference.position",
+                    "position is only used with kind = \"point\"",
+                ));
+            }
+            _ => {}
+        }
+        positive("reference.transition_s", r.transition_s, "s")?;
+        positive("reference.max_speed", r.max_speed, "m/s")?;
+        let l = &self.limits;
+        positive("limits.rate_limit", l.rate_limit, "N·m/s")?;
+        positive("limits.ramp_s", l.ramp_s, "s")?;
+        positive("limits.k_max_linear", l.k_max_linear, "N/m")?;
+        positive("limits.k_max_angular", l.k_max_angular, "N·m/rad")?;
+        positive("limits.c_max_linear", l.c_max_linear, "N·s/m")?;
+        positive("limits.c_max_angular", l.c_max_angular, "N·m·s/rad")?;
+        if !(l.max_spectral_radius > 0.0 && l.max_spectral_radius <= 1.0) {
+            return Err(invalid(
+                "limits.max_spectral_radius",
+                format!("{} must be in (0, 1]", l.max_spectral_radius),
+            ));
+        }
+        let h = &self.hold;
+        if h.damping.is_empty() {
+            return Err(invalid("hold.damping", "needs one value or one per joint"));
+        }
+        if let Some((i, v)) = h
+            .damping
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(invalid(
+                "hold.damping",
+                format!("entry {i} = {v} N·m·s/rad must be finite and >= 0"),
+            ));
+        }
+        let t = &self.timing;
+        positive("timing.stale_after_ms", t.stale_after_ms, "ms")?;
+        positive("timing.max_state_age_ms", t.max_state_age_ms, "ms")?;
+        positive("timing.predictive_margin_us", t.predictive_margin_us, "µs")?;
+        if t.recover_after == 0 {
+            return Err(invalid("timing.recover_after", "must be >= 1"));
+        }
+        if t.max_seq_gap == 0 {
+            return Err(invalid("timing.max_seq_gap", "must be >= 1"));
+        }
+        if t.fault_after_errors == 0 {
+            return Err(invalid("timing.fault_after_errors", "must be >= 1"));
+        }
+        let period_us = 1e6 / self.rate_hz;
+        if t.wait == WaitStrategy::Predictive && t.predictive_margin_us >= period_us {
+            return Err(invalid(
+                "timing.predictive_margin_us",
+                format!(
+                    "{} µs must be shorter than the control period {period_us:.1} µs",
+                    t.predictive_margin_us
+                ),
+            ));
+        }
+        self.rt
+            .validate()
+            .map_err(|e| invalid("rt.fifo_priority", e.to_string()))?;
+        if t.wait == WaitStrategy::Spin && self.rt.is_fifo() {
+            return Err(invalid(
+                "timing.wait",
+                "\"spin\" with rt.fifo_priority set is refused: a SCHED_FIFO thread that never \
+                 sleeps is stalled by RT throttling (about 50 ms every second on these \
+                 machines); use \"event\" or \"predictive\" with SCHED_FIFO, or drop \
+                 rt.fifo_priority to spin under SCHED_OTHER",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Control period `1 / rate_hz`, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Control period rounded to ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+
+    /// Hold damping expanded to `n` joints, or an error naming `hold.damping`.
+    pub fn hold_damping(&self, n: usize) -> Result<Vec<f64>, ConfigError> {
+        match self.hold.damping.len() {
+            1 => Ok(vec![self.hold.damping[0]; n]),
+            len if len == n => Ok(self.hold.damping.clone()),
+            len => Err(invalid(
+                "hold.damping",
+                format!("{len} values given, the model has {n} joints (give 1 or {n})"),
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<DaemonConfig, ConfigError> {
+        DaemonConfig::from_toml_str(text, Path::new("t.toml"), Path::new("/etc/trocar"))
+    }
+
+    #[test]
+    fn minimal_config_takes_defaults_and_resolves_paths() {
+        let c = parse("model = \"robot.urdf\"").unwrap();
+        assert_eq!(c.model, Path::new("/etc/trocar/robot.urdf"));
+        assert_eq!(c.rate_hz, 1000.0);
+        assert_eq!(c.limits.ramp_s, 0.2);
+        assert_eq!(c.limits.rate_limit, 1000.0);
+        assert_eq!(c.reference.trajectory(), ReferenceConfig::Eight);
+        assert_eq!(c.timing.wait, WaitStrategy::Event);
+        assert_eq!(c.period_ns(), 1_000_000);
+    }
+
+    #[test]
+    fn reference_kinds_parse() {
+        let c = parse(
+            "model = \"r\"\n[reference]\nkind = \"point\"\nposition = [0.4, 0.0, 0.2]\ntransition_s = 2.0",
+        )
+        .unwrap();
+        assert_eq!(
+            c.reference.trajectory(),
+            ReferenceConfig::Point([0.4, 0.0, 0.2])
+        );
+        assert_eq!(c.reference.transition_s, 2.0);
+        let c = parse("model = \"r\"\n[reference]\nkind = \"hold\"").unwrap();
+        assert_eq!(c.reference.trajectory(), ReferenceConfig::Hold);
+        assert!(parse("model = \"r\"\n[reference]\nkind = \"point\"").is_err());
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let cases = [
+            ("rate_hz = -5.0", "rate_hz"),
+            ("prefix = \"a b\"", "prefix"),
+            ("[limits]\nramp_s = 0.0", "limits.ramp_s"),
+            ("[limits]\nk_max_linear = nan", "limits.k_max_linear"),
+            (
+                "[limits]\nmax_spectral_radius = 1.5",
+                "limits.max_spectral_radius",
+            ),
+            ("[hold]\ndamping = [1.0, -2.0]", "hold.damping"),
+            ("[timing]\nrecover_after = 0", "timing.recover_after"),
+            (
+                "[timing]\nwait = \"predictive\"\npredictive_margin_us = 5000.0",
+                "timing.predictive_margin_us",
+            ),
+            ("[rt]\nfifo_priority = 0", "rt.fifo_priority"),
+            (
+                "[controller]\nmechanism = \"a\"\nmechanism_file = \"b.toml\"",
+                "controller.mechanism",
+            ),
+            (
+                "[controller]\ngains = \"a\"\ngains_file = \"b\"",
+                "controller.gains",
+            ),
+            (
+                "[reference]\nkind = \"point\"\nposition = [0.0, inf, 0.0]",
+                "reference.position",
+            ),
+        ];
+        for (extra, key) in cases {
+            let e = parse(&format!("model = \"r\"\n{extra}")).unwrap_err();
+            assert!(
+                e.to_string().contains(&format!("`{key}`")),
+                "{extra:?}: {e} does not name {key}"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_named_by_the_parser() {
+        let e = parse("model = \"r\"\n[limits]\nramp = 0.1").unwrap_err();
+        assert!(e.to_string().contains("ramp"), "{e}");
+        let e = parse("modle = \"r\"").unwrap_err();
+        assert!(e.to_string().contains("modle"), "{e}");
+    }
+
+    #[test]
+    fn spin_with_fifo_is_refused_with_the_reason() {
+        let e = parse("model = \"r\"\n[timing]\nwait = \"spin\"\n[rt]\nfifo_priority = 80")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("timing.wait") && e.contains("throttling"), "{e}");
+        // Spin alone, or FIFO with a sleeping strategy, is fine.
+        parse("model = \"r\"\n[timing]\nwait = \"spin\"").unwrap();
+        parse("model = \"r\"\n[timing]\nwait = \"predictive\"\n[rt]\nfifo_priority = 80").unwrap();
+    }
+
+    #[test]
+    fn hold_damping_expands_or_names_the_mismatch() {
+        let c = parse("model = \"r\"\n[hold]\ndamping = [2.0]").unwrap();
+        assert_eq!(c.hold_damping(3).unwrap(), vec![2.0; 3]);
+        let c = parse("model = \"r\"\n[hold]\ndamping = [1.0, 2.0]").unwrap();
+        assert!(
+            c.hold_damping(7)
+                .unwrap_err()
+                .to_string()
+                .contains("hold.damping")
+        );
+    }
+}

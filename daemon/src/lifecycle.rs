@@ -1,0 +1,194 @@
+//! The daemon's lifecycle and its encoding on the wire.
+//!
+//! ```text
+//! starting ──▶ waiting_for_plant ──▶ running ◀──▶ safe_hold
+//!                    │                  │  ▲          │
+//!                    │                  ▼  │          ▼
+//!                    └────────────────▶ faulted ◀─────┘      any ──▶ stopping
+//! ```
+//!
+//! * `starting`: configuration loaded, services being opened.
+//! * `waiting_for_plant`: services up, no usable plant sample yet or the first controller
+//!   not yet validated at the plant's pose; answers samples with the hold torque.
+//! * `running`: the virtual-mechanism controller commands the robot.
+//! * `safe_hold`: the hold torque `g(q) − D q̇` is commanded: samples are stale, out of
+//!   order or from a restarted plant, the plant is faulted, or the daemon is disarmed.
+//!   Left automatically once `recover_after` fresh samples arrived (and armed), with the
+//!   controller re-initialised from the robot state.
+//! * `faulted`: the controller failed `fault_after_errors` ticks in a row; hold torque
+//!   until an explicit `clear_fault`.
+//! * `stopping`: SIGTERM: ramping to the hold torque, then the daemon exits.
+//!
+//! The wire format ([`trocar_protocol::LifecycleState`]) has five codes; the mapping is
+//! [`Lifecycle::wire`] and is lossless together with [`Lifecycle::from_wire`]'s hint
+//! (the `FLAG_STALE_STATE` bit).
+
+use trocar_protocol::LifecycleState;
+
+/// Lifecycle of the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Lifecycle {
+    /// Loading and opening services.
+    Starting = 0,
+    /// No usable plant sample yet (or the first controller not yet accepted).
+    WaitingForPlant = 1,
+    /// Controller active.
+    Running = 2,
+    /// Hold torque, recovers automatically.
+    SafeHold = 3,
+    /// Hold torque, needs `clear_fault`.
+    Faulted = 4,
+    /// Ramping to hold before exit.
+    Stopping = 5,
+}
+
+impl Lifecycle {
+    /// Lower-case name (`"safe_hold"`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::WaitingForPlant => "waiting_for_plant",
+            Self::Running => "running",
+            Self::SafeHold => "safe_hold",
+            Self::Faulted => "faulted",
+            Self::Stopping => "stopping",
+        }
+    }
+
+    /// Decodes [`Lifecycle::as_u8`].
+    pub const fn from_u8(code: u8) -> Option<Self> {
+        Some(match code {
+            0 => Self::Starting,
+            1 => Self::WaitingForPlant,
+            2 => Self::Running,
+            3 => Self::SafeHold,
+            4 => Self::Faulted,
+            5 => Self::Stopping,
+            _ => return None,
+        })
+    }
+
+    /// Internal code (not the wire code).
+    pub const fn as_u8(self) -> u8 {
+        self as u8
+    }
+
+    /// The protocol's lifecycle code: `starting → unconfigured`, `waiting_for_plant` and
+    /// `safe_hold → inactive`, `running → active`, `faulted → faulted`, `stopping → finalized`.
+    pub const fn wire(self) -> LifecycleState {
+        match self {
+            Self::Starting => LifecycleState::Unconfigured,
+            Self::WaitingForPlant | Self::SafeHold => LifecycleState::Inactive,
+            Self::Running => LifecycleState::Active,
+            Self::Faulted => LifecycleState::Faulted,
+            Self::Stopping => LifecycleState::Finalized,
+        }
+    }
+
+    /// Best reading of a wire code: `inactive` is `safe_hold` once the daemon has run
+    /// (`ever_ran`), else `waiting_for_plant`.
+    pub const fn from_wire(state: LifecycleState, ever_ran: bool) -> Self {
+        match state {
+            LifecycleState::Unconfigured => Self::Starting,
+            LifecycleState::Inactive if ever_ran => Self::SafeHold,
+            LifecycleState::Inactive => Self::WaitingForPlant,
+            LifecycleState::Active => Self::Running,
+            LifecycleState::Faulted => Self::Faulted,
+            LifecycleState::Finalized => Self::Stopping,
+        }
+    }
+
+    /// Whether the virtual-mechanism controller's torque is (being blended) on the robot.
+    pub const fn commands_controller(self) -> bool {
+        matches!(self, Self::Running | Self::Stopping)
+    }
+}
+
+/// Why the daemon holds (carried in reports and events as a code).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum HoldReason {
+    /// Not a hold.
+    None = 0,
+    /// No sample within `stale_after_ms`.
+    NoSample = 1,
+    /// A sample older than `max_state_age_ms`.
+    StaleSample = 2,
+    /// `seq` or `t_ns` went backwards (out of order or a restarted plant).
+    OutOfOrder = 3,
+    /// More than `max_seq_gap` samples skipped at once.
+    SeqGap = 4,
+    /// The plant reports a fault (brake engaged).
+    PlantFault = 5,
+    /// The plant's period differs from the configured rate.
+    RateMismatch = 6,
+    /// Disarmed by a command.
+    Disarmed = 7,
+    /// Non-finite joint state.
+    BadState = 8,
+    /// Controller errors (faulted).
+    ControllerError = 9,
+    /// No controller accepted yet.
+    NoController = 10,
+}
+
+impl HoldReason {
+    /// Text for logs and events.
+    pub const fn text(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::NoSample => "no plant sample in time",
+            Self::StaleSample => "stale plant sample",
+            Self::OutOfOrder => "plant sample out of order (or plant restarted)",
+            Self::SeqGap => "too many plant samples skipped",
+            Self::PlantFault => "plant faulted",
+            Self::RateMismatch => "plant period differs from rate_hz",
+            Self::Disarmed => "disarmed",
+            Self::BadState => "non-finite joint state",
+            Self::ControllerError => "controller error",
+            Self::NoController => "no controller accepted yet",
+        }
+    }
+
+    /// Decodes a code.
+    pub const fn from_u32(code: u32) -> Self {
+        match code {
+            1 => Self::NoSample,
+            2 => Self::StaleSample,
+            3 => Self::OutOfOrder,
+            4 => Self::SeqGap,
+            5 => Self::PlantFault,
+            6 => Self::RateMismatch,
+            7 => Self::Disarmed,
+            8 => Self::BadState,
+            9 => Self::ControllerError,
+            10 => Self::NoController,
+            _ => Self::None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn codes_round_trip_and_wire_mapping_is_consistent() {
+        for code in 0..6u8 {
+            let l = Lifecycle::from_u8(code);
+            assert!(l.is_some());
+            let l = l.unwrap_or(Lifecycle::Starting);
+            assert_eq!(l.as_u8(), code);
+            let back = Lifecycle::from_wire(l.wire(), l == Lifecycle::SafeHold);
+            assert_eq!(back, l, "{}", l.name());
+        }
+        assert!(Lifecycle::from_u8(6).is_none());
+        for code in 0..12u32 {
+            let r = HoldReason::from_u32(code);
+            if code <= 10 {
+                assert_eq!(r as u32, code);
+            }
+        }
+    }
+}

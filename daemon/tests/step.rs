@@ -1,0 +1,308 @@
+//! Behaviour of the RT step against an in-process plant (no IPC): hold before a
+//! controller, bumpless start and swaps under the rate limit, safe hold on out-of-order,
+//! faulted or non-finite samples and recovery, plant-fault recovery requests, disarm/arm
+//! and the stop ramp.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{Plant, Rig, centre_pose, model, step_config};
+use trocar_daemon::config::ReferenceConfig;
+use trocar_daemon::lifecycle::{HoldReason, Lifecycle};
+use trocar_daemon::shared::{RtCommand, RtReport, SwapKind};
+use trocar_dynamics::Data;
+use trocar_protocol::{JointState, Telemetry, TorqueCommand};
+
+const RATE: f64 = 8000.0;
+
+fn gravity(model: &trocar_dynamics::Model, data: &mut Data, q: &[f64]) -> Vec<f64> {
+    trocar_dynamics::gravity_torques(model, data, q)
+        .iter()
+        .copied()
+        .collect()
+}
+
+fn reports(rig: &mut Rig) -> Vec<RtReport> {
+    let mut v = Vec::new();
+    while let Ok(r) = rig.ctl.reports.pop() {
+        v.push(r);
+    }
+    v
+}
+
+/// Runs `n` closed-loop ticks; returns the largest per-tick change of the controller part
+/// `tau - g(q)` (N·m) and whether every tick was answered in order.
+fn run(rig: &mut Rig, plant: &mut Plant, data: &mut Data, n: usize) -> f64 {
+    let mut worst: f64 = 0.0;
+    let mut last: Option<Vec<f64>> = None;
+    for _ in 0..n {
+        let s = plant.state();
+        let tau = rig.tick(&s);
+        let g = gravity(&plant.model, data, &plant.q);
+        let c: Vec<f64> = tau.iter().zip(&g).map(|(t, g)| t - g).collect();
+        if let Some(l) = &last {
+            for (a, b) in c.iter().zip(l) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        last = Some(c);
+        plant.step(&tau);
+    }
+    worst
+}
+
+#[test]
+fn holds_gravity_until_a_controller_arrives_then_starts_without_a_bump() {
+    let model = model();
+    let q0 = centre_pose(&model);
+    let mut data = Data::new(&model);
+    let mut plant = Plant::new(model.clone(), &q0, RATE);
+    let mut rig = Rig::new(model.clone(), step_config(RATE, ReferenceConfig::Eight));
+    // No controller: the hold torque g(q) - D qd (at rest: exactly g(q)).
+    let tau = rig.tick(&plant.state());
+    let g = gravity(&model, &mut data, &q0);
+    for (t, g) in tau.iter().zip(&g) {
+        assert!((t - g).abs() < 1e-12, "{t} vs {g}");
+    }
+    assert_eq!(rig.step.lifecycle(), Lifecycle::WaitingForPlant);
+    assert_eq!(rig.step.hold_reason(), HoldReason::NoController);
+    plant.step(&tau);
+    rig.send(
+        "prismatic_extension",
+        "paper_pe_w20",
+        SwapKind::Mechanism,
+        1,
+        1,
+    );
+    let worst = run(&mut rig, &mut plant, &mut data, 4000);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+    assert!(
+        worst <= 1000.0 / RATE + 1e-9,
+        "controller torque step {worst}"
+    );
+    let r = reports(&mut rig);
+    assert!(r.iter().any(|x| matches!(
+        x,
+        RtReport::Swapped {
+            mechanism_id: 1,
+            gain_set_id: 1,
+            ..
+        }
+    )));
+    assert!(r.iter().any(|x| matches!(
+        x,
+        RtReport::Lifecycle {
+            to: Lifecycle::Running,
+            ..
+        }
+    )));
+    // Tracking the reference (which started at the tip): small spring coordinates.
+    let z = rig.tel.z_c().unwrap();
+    let e = (z[0] * z[0] + z[1] * z[1] + z[2] * z[2]).sqrt();
+    assert!(e < 5e-3, "tip error {e}");
+}
+
+#[test]
+fn mechanism_swap_mid_run_skips_no_tick_and_respects_the_rate_limit() {
+    let model = model();
+    let q0 = centre_pose(&model);
+    let mut data = Data::new(&model);
+    let mut plant = Plant::new(model.clone(), &q0, RATE);
+    let mut rig = Rig::new(model.clone(), step_config(RATE, ReferenceConfig::Eight));
+    rig.send(
+        "prismatic_extension",
+        "paper_pe_w20",
+        SwapKind::Mechanism,
+        1,
+        1,
+    );
+    run(&mut rig, &mut plant, &mut data, 8000);
+    reports(&mut rig);
+    rig.send(
+        "virtual_instrument",
+        "paper_vi_w20",
+        SwapKind::Mechanism,
+        2,
+        2,
+    );
+    let tick0 = rig.step.ticks();
+    let worst = run(&mut rig, &mut plant, &mut data, 4000);
+    assert_eq!(rig.step.ticks(), tick0 + 4000);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+    assert_eq!(rig.step.active_ids(), (2, 2));
+    assert!(
+        worst <= 1000.0 / RATE + 1e-9,
+        "controller torque step {worst}"
+    );
+    let swaps = reports(&mut rig)
+        .into_iter()
+        .filter(|x| matches!(x, RtReport::Swapped { .. }))
+        .count();
+    assert_eq!(swaps, 1);
+    let z = rig.tel.z_c().unwrap();
+    assert!((z[0] * z[0] + z[1] * z[1] + z[2] * z[2]).sqrt() < 5e-3);
+}
+
+#[test]
+fn out_of_order_and_non_finite_samples_hold_then_recover() {
+    let model = model();
+    let q0 = centre_pose(&model);
+    let mut data = Data::new(&model);
+    let mut plant = Plant::new(model.clone(), &q0, RATE);
+    let mut cfg = step_config(RATE, ReferenceConfig::Hold);
+    cfg.recover_after = 5;
+    let mut rig = Rig::new(model.clone(), cfg);
+    rig.send(
+        "prismatic_extension",
+        "paper_pe_w20",
+        SwapKind::Mechanism,
+        1,
+        1,
+    );
+    run(&mut rig, &mut plant, &mut data, 2000);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+
+    // A sample from the past: immediate hold, answered (same seq), flagged stale.
+    let mut old = plant.state();
+    old.seq -= 3;
+    old.t_ns -= 1;
+    rig.tick(&old);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::SafeHold);
+    assert_eq!(rig.step.hold_reason(), HoldReason::OutOfOrder);
+    assert!(rig.tel.has(Telemetry::FLAG_STALE_STATE));
+    // Fresh samples again: recover after recover_after of them.
+    for i in 0..5 {
+        let s = plant.state();
+        let tau = rig.tick(&s);
+        plant.step(&tau);
+        if i < 4 {
+            assert_eq!(rig.step.lifecycle(), Lifecycle::SafeHold, "sample {i}");
+        }
+    }
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+
+    // Non-finite joint state: finite hold answer.
+    let mut bad = plant.state();
+    bad.q[2] = f64::NAN;
+    let tau = rig.tick(&bad);
+    assert!(tau.iter().all(|t| t.is_finite()));
+    assert_eq!(rig.step.hold_reason(), HoldReason::BadState);
+    plant.step(&tau);
+    run(&mut rig, &mut plant, &mut data, 10);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+
+    // Wrong period (a 1 kHz plant talking to an 8 kHz daemon).
+    let mut slow = plant.state();
+    slow.period_ns = 1_000_000;
+    rig.tick(&slow);
+    assert_eq!(rig.step.hold_reason(), HoldReason::RateMismatch);
+
+    // Malformed samples are not answered at all.
+    let mut m = plant.state();
+    m.n = 9;
+    let mut cmd = TorqueCommand::zeroed();
+    let mut tel = Telemetry::zeroed();
+    assert!(!rig.step.tick(&m, m.t_ns, &mut cmd, &mut tel));
+    assert_eq!(rig.step.invalid_samples(), 1);
+}
+
+#[test]
+fn faulted_plant_is_asked_to_recover_and_the_loop_restarts_bumplessly() {
+    let model = model();
+    let q0 = centre_pose(&model);
+    let mut data = Data::new(&model);
+    let mut plant = Plant::new(model.clone(), &q0, RATE);
+    let mut rig = Rig::new(model.clone(), step_config(RATE, ReferenceConfig::Eight));
+    rig.send(
+        "prismatic_extension",
+        "paper_pe_w20",
+        SwapKind::Mechanism,
+        1,
+        1,
+    );
+    run(&mut rig, &mut plant, &mut data, 2000);
+    let mut s = plant.state();
+    s.flags |= JointState::FLAG_FAULT;
+    rig.tick(&s);
+    assert!(rig.cmd.has(TorqueCommand::FLAG_RECOVER));
+    assert_eq!(rig.step.hold_reason(), HoldReason::PlantFault);
+    assert!(
+        reports(&mut rig)
+            .iter()
+            .any(|r| matches!(r, RtReport::RecoverSent { .. }))
+    );
+    plant.step(rig.cmd.tau().unwrap());
+    let worst = run(&mut rig, &mut plant, &mut data, 2000);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+    assert!(worst <= 1000.0 / RATE + 1e-9);
+    // Without auto recovery: only after clear_fault.
+    let mut cfg = step_config(RATE, ReferenceConfig::Eight);
+    cfg.auto_recover = false;
+    let mut rig = Rig::new(model.clone(), cfg);
+    let mut s = plant.state();
+    s.flags |= JointState::FLAG_FAULT;
+    rig.tick(&s);
+    assert!(!rig.cmd.has(TorqueCommand::FLAG_RECOVER));
+    rig.ctl.commands.push(RtCommand::ClearFault).unwrap();
+    s.seq += 1;
+    s.t_ns += 1;
+    rig.tick(&s);
+    assert!(rig.cmd.has(TorqueCommand::FLAG_RECOVER));
+}
+
+#[test]
+fn disarm_arm_and_stop_ramp_between_controller_and_hold() {
+    let model = model();
+    let q0 = centre_pose(&model);
+    let mut data = Data::new(&model);
+    let mut plant = Plant::new(model.clone(), &q0, RATE);
+    let mut rig = Rig::new(model.clone(), step_config(RATE, ReferenceConfig::Eight));
+    rig.send(
+        "prismatic_extension",
+        "paper_pe_w20",
+        SwapKind::Mechanism,
+        1,
+        1,
+    );
+    run(&mut rig, &mut plant, &mut data, 3000);
+    rig.ctl.commands.push(RtCommand::Disarm).unwrap();
+    let worst = run(&mut rig, &mut plant, &mut data, 3000);
+    assert!(worst <= 1000.0 / RATE + 1e-9);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::SafeHold);
+    assert_eq!(rig.step.hold_reason(), HoldReason::Disarmed);
+    // Disarmed, after the ramp: exactly the hold torque.
+    let s = plant.state();
+    let tau = rig.tick(&s);
+    let g = gravity(&model, &mut data, &plant.q);
+    let d = [20.0, 20.0, 20.0, 20.0, 3.0, 3.0, 1.0];
+    for j in 0..7 {
+        let hold = g[j] - d[j] * plant.qd[j];
+        assert!(
+            (tau[j] - hold).abs() < 1e-9,
+            "joint {j}: {} vs {hold}",
+            tau[j]
+        );
+    }
+    plant.step(&tau);
+    rig.ctl.commands.push(RtCommand::Arm).unwrap();
+    run(&mut rig, &mut plant, &mut data, 2000);
+    assert_eq!(rig.step.lifecycle(), Lifecycle::Running);
+    rig.ctl.commands.push(RtCommand::Stop).unwrap();
+    let mut n = 0;
+    while !rig.step.stopped() {
+        let s = plant.state();
+        let tau = rig.tick(&s);
+        assert_eq!(rig.step.lifecycle(), Lifecycle::Stopping);
+        plant.step(&tau);
+        n += 1;
+        assert!(n < 10_000);
+    }
+    // The ramp lasts ramp_s = 0.2 s of plant time.
+    let ramp = (0.2 * RATE) as usize;
+    assert!((ramp + 1..=ramp + 2).contains(&n), "{n} ticks");
+    assert!(
+        reports(&mut rig)
+            .iter()
+            .any(|r| matches!(r, RtReport::Stopped { .. }))
+    );
+}

@@ -1,0 +1,454 @@
+//! The JSON messages written to each MCAP channel, and their conversion from wire samples.
+//!
+//! Shapes follow ROS conventions where one exists, so Foxglove's panels understand them:
+//! `/joint_state` is a `sensor_msgs/JointState` (`header.stamp` as `{sec, nsec}`, `name[]`,
+//! `position[]`, `velocity[]`, `effort[]`) with trocar's extra fields beside. Times are
+//! `CLOCK_MONOTONIC`; `*_us` fields are durations in µs, `null` when a time stamp is missing.
+//! Flags are also given as 0/1 numbers so they can be plotted.
+
+use serde::{Deserialize, Serialize};
+use trocar_protocol::{
+    Event, EventKind, JointState, LifecycleState, MAX_COORDS, MAX_JOINTS, Status, Telemetry,
+    TorqueCommand,
+};
+
+/// A ROS time: seconds and nanoseconds of `CLOCK_MONOTONIC`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stamp {
+    /// Whole seconds.
+    pub sec: u64,
+    /// Nanoseconds, `< 1e9`.
+    pub nsec: u32,
+}
+
+impl Stamp {
+    /// Splits `t_ns` (ns).
+    pub const fn from_ns(t_ns: u64) -> Self {
+        Stamp {
+            sec: t_ns / 1_000_000_000,
+            nsec: (t_ns % 1_000_000_000) as u32,
+        }
+    }
+
+    /// Joins back into ns.
+    pub const fn to_ns(self) -> u64 {
+        self.sec * 1_000_000_000 + self.nsec as u64
+    }
+}
+
+/// A ROS `std_msgs/Header` (no sequence number; trocar's counters are separate fields).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Header {
+    /// Time of the sample (its own `t_ns`).
+    pub stamp: Stamp,
+    /// Always empty: joint-space data has no frame.
+    pub frame_id: String,
+}
+
+impl Header {
+    /// A header stamped `t_ns` (ns).
+    pub fn at(t_ns: u64) -> Self {
+        Header {
+            stamp: Stamp::from_ns(t_ns),
+            frame_id: String::new(),
+        }
+    }
+}
+
+/// `b - a` in µs, or `None` when either time is 0 (not set).
+pub fn span_us(a_ns: u64, b_ns: u64) -> Option<f64> {
+    if a_ns == 0 || b_ns == 0 {
+        return None;
+    }
+    Some((b_ns as i128 - a_ns as i128) as f64 / 1e3)
+}
+
+fn bit(flags: u32, flag: u32) -> u8 {
+    u8::from(flags & flag == flag)
+}
+
+/// Clamps a wire count to its array capacity (a malformed count must not panic the recorder).
+fn used(n: u32, cap: usize) -> usize {
+    (n as usize).min(cap)
+}
+
+/// `/joint_state`: `sensor_msgs/JointState` plus the plant's counters and flags.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointStateMsg {
+    /// `stamp` = `t_ns`.
+    pub header: Header,
+    /// Joint names (dim `n`).
+    pub name: Vec<String>,
+    /// `q` (dim `n`), rad or m.
+    pub position: Vec<f64>,
+    /// `qd` (dim `n`), rad/s or m/s.
+    pub velocity: Vec<f64>,
+    /// `tau_measured` (dim `n`): torque applied in the step that ended here, N·m or N.
+    pub effort: Vec<f64>,
+    /// Plant step.
+    pub seq: u64,
+    /// Publish time, ns.
+    pub t_ns: u64,
+    /// Plant time, s.
+    pub sim_time: f64,
+    /// Nominal period, ns.
+    pub period_ns: u64,
+    /// `JointState::FLAG_*` bits.
+    pub flags: u32,
+    /// `FLAG_FAULT` as 0/1.
+    pub fault: u8,
+    /// `FLAG_MISSED` as 0/1.
+    pub missed: u8,
+    /// `FLAG_DISTURBANCE` as 0/1.
+    pub disturbance: u8,
+    /// `FLAG_EFFORT_CLAMPED` as 0/1.
+    pub effort_clamped: u8,
+    /// Protocol version of the sample.
+    pub version: u32,
+}
+
+impl JointStateMsg {
+    /// Converts `s`; `names` gives joint names (missing ones become `joint<i>`).
+    pub fn from_sample(s: &JointState, names: &[String]) -> Self {
+        let n = used(s.n, MAX_JOINTS);
+        JointStateMsg {
+            header: Header::at(s.t_ns),
+            name: joint_names(names, n),
+            position: s.q[..n].to_vec(),
+            velocity: s.qd[..n].to_vec(),
+            effort: s.tau_measured[..n].to_vec(),
+            seq: s.seq,
+            t_ns: s.t_ns,
+            sim_time: s.sim_t_ns as f64 * 1e-9,
+            period_ns: s.period_ns,
+            flags: s.flags,
+            fault: bit(s.flags, JointState::FLAG_FAULT),
+            missed: bit(s.flags, JointState::FLAG_MISSED),
+            disturbance: bit(s.flags, JointState::FLAG_DISTURBANCE),
+            effort_clamped: bit(s.flags, JointState::FLAG_EFFORT_CLAMPED),
+            version: s.version,
+        }
+    }
+}
+
+fn joint_names(names: &[String], n: usize) -> Vec<String> {
+    (0..n)
+        .map(|i| {
+            names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("joint{}", i + 1))
+        })
+        .collect()
+}
+
+/// `/torque`: the controller's answer, `sensor_msgs/JointState`-like (`effort` only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TorqueMsg {
+    /// `stamp` = `t_ns`.
+    pub header: Header,
+    /// Joint names (dim `n`).
+    pub name: Vec<String>,
+    /// `tau` (dim `n`), N·m or N, gravity compensation included.
+    pub effort: Vec<f64>,
+    /// `seq` of the answered joint state.
+    pub seq: u64,
+    /// Publish time, ns.
+    pub t_ns: u64,
+    /// `TorqueCommand::FLAG_*` bits.
+    pub flags: u32,
+    /// `FLAG_RECOVER` as 0/1.
+    pub recover: u8,
+    /// Closed-loop latency: answered state's `t_ns` → this command's `t_ns`, µs (`null` if
+    /// the recorder did not see that state).
+    pub latency_us: Option<f64>,
+    /// Protocol version of the sample.
+    pub version: u32,
+}
+
+impl TorqueMsg {
+    /// Converts `c`; `state_t_ns` is the `t_ns` of the answered state if known.
+    pub fn from_sample(c: &TorqueCommand, names: &[String], state_t_ns: Option<u64>) -> Self {
+        let n = used(c.n, MAX_JOINTS);
+        TorqueMsg {
+            header: Header::at(c.t_ns),
+            name: joint_names(names, n),
+            effort: c.tau[..n].to_vec(),
+            seq: c.seq,
+            t_ns: c.t_ns,
+            flags: c.flags,
+            recover: bit(c.flags, TorqueCommand::FLAG_RECOVER),
+            latency_us: state_t_ns.and_then(|s| span_us(s, c.t_ns)),
+            version: c.version,
+        }
+    }
+}
+
+/// Quantities the recorder derives from telemetry with the robot model and mechanism.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DerivedValues {
+    /// `|tip − r|` from the `tip_x/tip_y/tip_z` spring coordinates, m.
+    pub tip_error_m: Option<f64>,
+    /// Distance from the RCM to the instrument shaft axis (forward kinematics), m.
+    pub rcm_distance_m: Option<f64>,
+}
+
+/// `/telemetry`: one controller tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TelemetryMsg {
+    /// `stamp` = `t_publish_ns`.
+    pub header: Header,
+    /// Controller tick.
+    pub tick: u64,
+    /// Plant step answered.
+    pub plant_seq: u64,
+    /// Daemon-side misses so far.
+    pub misses: u64,
+    /// `LifecycleState` code.
+    pub lifecycle: u8,
+    /// Lifecycle name (`"active"`), or `"unknown"`.
+    pub lifecycle_name: String,
+    /// `Telemetry::FLAG_*` bits.
+    pub status_flags: u32,
+    /// `FLAG_SAFETY_LIMITED` as 0/1.
+    pub safety_limited: u8,
+    /// `FLAG_STALE_STATE` as 0/1.
+    pub stale_state: u8,
+    /// `FLAG_PLANT_FAULT` as 0/1.
+    pub plant_fault: u8,
+    /// `FLAG_SWAPPED` as 0/1.
+    pub swapped: u8,
+    /// `FLAG_OVERRUN` as 0/1.
+    pub overrun: u8,
+    /// `FLAG_NON_FINITE` as 0/1.
+    pub non_finite: u8,
+    /// Active mechanism id (0: none).
+    pub mechanism_id: u64,
+    /// Active mechanism name if the recorder has seen it in `/status`, else empty.
+    pub mechanism: String,
+    /// Active gain-set id (0: none).
+    pub gain_set_id: u64,
+    /// Plant publish time of the answered state, ns.
+    pub t_state_ns: u64,
+    /// Daemon receive time, ns.
+    pub t_receive_ns: u64,
+    /// End of the computation, ns.
+    pub t_compute_ns: u64,
+    /// Torque publish time, ns.
+    pub t_publish_ns: u64,
+    /// Controller computation time, µs.
+    pub compute_us: f64,
+    /// Daemon wake-up: state publish → daemon receive, µs.
+    pub wake_us: Option<f64>,
+    /// Closed loop: state publish → torque publish, µs.
+    pub latency_us: Option<f64>,
+    /// Energy stored in the virtual mechanism, J.
+    pub energy: f64,
+    /// Power from the mechanism into the robot, W.
+    pub power: f64,
+    /// Joint names (dim `n`).
+    pub name: Vec<String>,
+    /// Joint positions (dim `n`), rad.
+    pub q: Vec<f64>,
+    /// Joint velocities (dim `n`), rad/s.
+    pub qd: Vec<f64>,
+    /// Torque after the safety stage (dim `n`), N·m.
+    pub tau: Vec<f64>,
+    /// Controller torque before safety (dim `n`), N·m.
+    pub tau_raw: Vec<f64>,
+    /// Mechanism coordinates (dim `n_coords`), m or rad.
+    pub z_c: Vec<f64>,
+    /// `|tip − r|`, m (derived; `null` without a known mechanism with tip springs).
+    pub tip_error_m: Option<f64>,
+    /// RCM to shaft-axis distance, m (derived; `null` without a robot model).
+    pub rcm_distance_m: Option<f64>,
+    /// Protocol version of the sample.
+    pub version: u32,
+}
+
+impl TelemetryMsg {
+    /// Converts `t` with joint `names`, the mechanism name and derived values.
+    pub fn from_sample(
+        t: &Telemetry,
+        names: &[String],
+        mechanism: &str,
+        derived: DerivedValues,
+    ) -> Self {
+        let n = used(t.n, MAX_JOINTS);
+        let m = used(t.n_coords, MAX_COORDS);
+        let f = t.status_flags;
+        TelemetryMsg {
+            header: Header::at(t.t_publish_ns),
+            tick: t.tick,
+            plant_seq: t.plant_seq,
+            misses: t.misses,
+            lifecycle: t.lifecycle,
+            lifecycle_name: LifecycleState::from_u8(t.lifecycle)
+                .map_or("unknown", LifecycleState::name)
+                .to_owned(),
+            status_flags: f,
+            safety_limited: bit(f, Telemetry::FLAG_SAFETY_LIMITED),
+            stale_state: bit(f, Telemetry::FLAG_STALE_STATE),
+            plant_fault: bit(f, Telemetry::FLAG_PLANT_FAULT),
+            swapped: bit(f, Telemetry::FLAG_SWAPPED),
+            overrun: bit(f, Telemetry::FLAG_OVERRUN),
+            non_finite: bit(f, Telemetry::FLAG_NON_FINITE),
+            mechanism_id: t.mechanism_id,
+            mechanism: mechanism.to_owned(),
+            gain_set_id: t.gain_set_id,
+            t_state_ns: t.t_state_ns,
+            t_receive_ns: t.t_receive_ns,
+            t_compute_ns: t.t_compute_ns,
+            t_publish_ns: t.t_publish_ns,
+            compute_us: t.compute_ns as f64 / 1e3,
+            wake_us: span_us(t.t_state_ns, t.t_receive_ns),
+            latency_us: span_us(t.t_state_ns, t.t_publish_ns),
+            energy: t.energy,
+            power: t.power,
+            name: joint_names(names, n),
+            q: t.q[..n].to_vec(),
+            qd: t.qd[..n].to_vec(),
+            tau: t.tau[..n].to_vec(),
+            tau_raw: t.tau_raw[..n].to_vec(),
+            z_c: t.z_c[..m].to_vec(),
+            tip_error_m: derived.tip_error_m,
+            rcm_distance_m: derived.rcm_distance_m,
+            version: t.version,
+        }
+    }
+}
+
+/// `/events`: a discrete event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventMsg {
+    /// `stamp` = `t_ns`.
+    pub header: Header,
+    /// Kind name (`"mechanism_swap"`), or `"unknown"`.
+    pub kind: String,
+    /// `EventKind` code.
+    pub kind_code: u32,
+    /// Event counter of the publishing process.
+    pub seq: u64,
+    /// When, ns.
+    pub t_ns: u64,
+    /// Plant step at which it happened.
+    pub plant_seq: u64,
+    /// Previous id or state.
+    pub old_id: u64,
+    /// New id or state.
+    pub new_id: u64,
+    /// Sender-defined detail code.
+    pub code: u32,
+    /// Message text (empty if malformed).
+    pub message: String,
+    /// iceoryx2 id of the publisher, hex.
+    pub publisher: String,
+    /// Protocol version of the sample.
+    pub version: u32,
+}
+
+impl EventMsg {
+    /// Converts `e` received from `publisher`.
+    pub fn from_sample(e: &Event, publisher: u128) -> Self {
+        EventMsg {
+            header: Header::at(e.t_ns),
+            kind: EventKind::from_u32(e.kind)
+                .map_or("unknown", EventKind::name)
+                .to_owned(),
+            kind_code: e.kind,
+            seq: e.seq,
+            t_ns: e.t_ns,
+            plant_seq: e.plant_seq,
+            old_id: e.old_id,
+            new_id: e.new_id,
+            code: e.code,
+            message: e.message().unwrap_or_default().to_owned(),
+            publisher: format!("{publisher:x}"),
+            version: e.version,
+        }
+    }
+}
+
+/// `/status`: the daemon's latest state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusMsg {
+    /// `stamp` = `t_ns`.
+    pub header: Header,
+    /// `LifecycleState` code.
+    pub lifecycle: u8,
+    /// Lifecycle name, or `"unknown"`.
+    pub lifecycle_name: String,
+    /// Controller tick.
+    pub tick: u64,
+    /// Daemon-side misses.
+    pub misses: u64,
+    /// Faults so far.
+    pub faults: u64,
+    /// Last plant step answered.
+    pub plant_seq: u64,
+    /// Active mechanism id.
+    pub mechanism_id: u64,
+    /// Active mechanism name.
+    pub mechanism: String,
+    /// Active gain-set id.
+    pub gain_set_id: u64,
+    /// Active gain-set name.
+    pub gain_set: String,
+    /// Compute time of the last tick, µs.
+    pub compute_us_last: f64,
+    /// Largest compute time since start, µs.
+    pub compute_us_max: f64,
+    /// Telemetry flags of the last tick.
+    pub status_flags: u32,
+    /// Robot joints.
+    pub n: u32,
+    /// Protocol version of the sample.
+    pub version: u32,
+}
+
+impl StatusMsg {
+    /// Converts `s`.
+    pub fn from_sample(s: &Status) -> Self {
+        StatusMsg {
+            header: Header::at(s.t_ns),
+            lifecycle: s.lifecycle,
+            lifecycle_name: LifecycleState::from_u8(s.lifecycle)
+                .map_or("unknown", LifecycleState::name)
+                .to_owned(),
+            tick: s.tick,
+            misses: s.misses,
+            faults: s.faults,
+            plant_seq: s.plant_seq,
+            mechanism_id: s.mechanism_id,
+            mechanism: s.mechanism_name().unwrap_or_default().to_owned(),
+            gain_set_id: s.gain_set_id,
+            gain_set: s.gain_set_name().unwrap_or_default().to_owned(),
+            compute_us_last: s.compute_ns_last as f64 / 1e3,
+            compute_us_max: s.compute_ns_max as f64 / 1e3,
+            status_flags: s.status_flags,
+            n: s.n,
+            version: s.version,
+        }
+    }
+}
+
+/// `/recorder/gaps`: one sequence gap (or counter reset) seen by the recorder.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GapMsg {
+    /// `stamp` = `t_ns` of the sample that revealed the gap.
+    pub header: Header,
+    /// Channel of the gap (`/joint_state`, …).
+    pub topic: String,
+    /// iceoryx2 id of the publisher, hex.
+    pub publisher: String,
+    /// `"gap"` or `"reset"`.
+    pub kind: String,
+    /// Counter value due (gap) or the previous one (reset).
+    pub expected: u64,
+    /// Counter value received.
+    pub got: u64,
+    /// Samples missing in this gap (0 for a reset).
+    pub lost: u64,
+    /// Samples missing on this channel so far.
+    pub total_lost: u64,
+}

@@ -1,0 +1,393 @@
+//! `trocarctl watch`: follows the daemon's telemetry (and events) and reports what the
+//! daemon published: per mechanism segment the tip error (the tip-reference spring
+//! coordinates `tip_x, tip_y, tip_z` of `z_c`), the distance of the instrument shaft from
+//! the RCM (forward kinematics of the published `q`), sequence gaps, the daemon's misses,
+//! swaps and rejections.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use nalgebra::Vector3;
+use serde::Serialize;
+use trocar_dynamics::{Data, FrameId, Model};
+use trocar_mechanism::Mechanism;
+use trocar_protocol::{EventKind, LifecycleState, PROTOCOL_VERSION, Telemetry};
+
+use super::{Conn, client, version_mismatch};
+
+/// `watch`.
+#[derive(Debug, Args)]
+pub struct WatchArgs {
+    #[command(flatten)]
+    conn: Conn,
+    /// Stop after this many seconds (wall clock).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Stop once no telemetry arrived for this many seconds after the first sample.
+    #[arg(long, value_name = "S", default_value_t = 2.0)]
+    idle: f64,
+    /// Robot URDF for the RCM distance (forward kinematics of the published q).
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "models/panda_instrument.urdf"
+    )]
+    urdf: PathBuf,
+    /// Print one line per second while watching.
+    #[arg(long)]
+    follow: bool,
+}
+
+#[derive(Debug, Default, Serialize)]
+struct Segment {
+    mechanism_id: u64,
+    gain_set_id: u64,
+    mechanism: String,
+    gain_set: String,
+    first_plant_seq: u64,
+    last_plant_seq: u64,
+    samples: u64,
+    running_samples: u64,
+    tip_error_rms_m: Option<f64>,
+    tip_error_max_m: Option<f64>,
+    rcm_distance_max_m: Option<f64>,
+    #[serde(skip)]
+    tip_sq_sum: f64,
+    #[serde(skip)]
+    tip_n: u64,
+}
+
+#[derive(Debug, Default, Serialize)]
+struct Report {
+    protocol_version: u32,
+    samples: u64,
+    first_tick: Option<u64>,
+    last_tick: Option<u64>,
+    lost_samples: u64,
+    daemon_seq_gaps: u64,
+    daemon_misses: u64,
+    safety_limited_ticks: u64,
+    non_finite_ticks: u64,
+    overrun_ticks: u64,
+    mechanism_swaps: u64,
+    gain_swaps: u64,
+    rejections: u64,
+    rejection_messages: Vec<String>,
+    /// Plant publish to daemon publish of the answer (`t_publish_ns - t_state_ns`), µs.
+    latency_us: Option<Latency>,
+    /// Controller computation per tick (`compute_ns`), µs.
+    compute_us: Option<Latency>,
+    segments: Vec<Segment>,
+}
+
+#[derive(Debug, Serialize)]
+struct Latency {
+    p50: f64,
+    p99: f64,
+    p999: f64,
+    max: f64,
+}
+
+fn latency(v: &mut [u64]) -> Option<Latency> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable();
+    let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize] as f64 / 1e3;
+    Some(Latency {
+        p50: at(0.5),
+        p99: at(0.99),
+        p999: at(0.999),
+        max: at(1.0),
+    })
+}
+
+struct Kinematics {
+    model: Model,
+    data: Data,
+    tip: FrameId,
+    base: FrameId,
+}
+
+impl Kinematics {
+    fn shaft_distance(&mut self, q: &[f64], rcm: &Vector3<f64>) -> f64 {
+        trocar_dynamics::forward_kinematics(&self.model, &mut self.data, q);
+        let tip = self.data.frame_placement(self.tip).translation.vector;
+        let base = self.data.frame_placement(self.base).translation.vector;
+        let axis = (tip - base).normalize();
+        let d = rcm - base;
+        (d - axis * d.dot(&axis)).norm()
+    }
+}
+
+/// Spring indices of `tip_x, tip_y, tip_z` and the RCM of a preset mechanism.
+fn layout(model: &Arc<Model>, name: &str) -> Option<([usize; 3], Vector3<f64>)> {
+    let m = Mechanism::preset(name, model.clone()).ok()?;
+    let idx = [
+        m.spring_index("tip_x")?,
+        m.spring_index("tip_y")?,
+        m.spring_index("tip_z")?,
+    ];
+    Some((idx, m.rcm()))
+}
+
+/// Runs `watch`.
+/// RCM coordinate indices in `z_c` and the RCM point (m), per mechanism.
+type RcmLayout = ([usize; 3], Vector3<f64>);
+
+pub fn run(a: WatchArgs) -> anyhow::Result<()> {
+    let c = client(&a.conn)?;
+    let tel = c.telemetry_subscriber().context("subscribe to telemetry")?;
+    let events = c.events_subscriber().context("subscribe to events")?;
+    let model =
+        Model::from_urdf_file(&a.urdf).with_context(|| format!("--urdf {}", a.urdf.display()))?;
+    let shared_model = Arc::new(
+        Model::from_urdf_file(&a.urdf).with_context(|| format!("--urdf {}", a.urdf.display()))?,
+    );
+    let mut kin = Kinematics {
+        data: Data::new(&model),
+        tip: model
+            .frame_id("instrument_tip")
+            .context("the model has no frame instrument_tip")?,
+        base: model
+            .frame_id("instrument_base")
+            .context("the model has no frame instrument_base")?,
+        model,
+    };
+    let mut names: BTreeMap<u64, (String, String)> = BTreeMap::new();
+    let mut layouts: BTreeMap<String, Option<RcmLayout>> = BTreeMap::new();
+    let mut report = Report {
+        protocol_version: PROTOCOL_VERSION,
+        ..Report::default()
+    };
+    let start = Instant::now();
+    let mut last_rx = Instant::now();
+    let mut last_print = Instant::now();
+    let mut last: Option<Telemetry> = None;
+    let mut current: Option<Segment> = None;
+    let mut lat: Vec<u64> = Vec::new();
+    let mut comp: Vec<u64> = Vec::new();
+    loop {
+        if let Ok(Some(st)) = c.status(Duration::ZERO) {
+            if st.version != PROTOCOL_VERSION {
+                version_mismatch("status", st.version);
+            }
+            names.insert(
+                st.gain_set_id,
+                (
+                    st.mechanism_name().unwrap_or("").to_string(),
+                    st.gain_set_name().unwrap_or("").to_string(),
+                ),
+            );
+        }
+        while let Some(e) = events.receive().context("receive events")? {
+            match e.kind() {
+                Ok(EventKind::Rejection) => {
+                    report.rejections += 1;
+                    report
+                        .rejection_messages
+                        .push(e.message().unwrap_or("").to_string());
+                }
+                Ok(EventKind::MechanismSwap) => report.mechanism_swaps += 1,
+                Ok(EventKind::GainSwap) => report.gain_swaps += 1,
+                Ok(_) => {}
+                Err(trocar_protocol::ProtocolError::Version { got, .. }) => {
+                    version_mismatch("events", got)
+                }
+                Err(_) => {}
+            }
+        }
+        let mut got = false;
+        while let Some(s) = tel.receive().context("receive telemetry")? {
+            let t: Telemetry = *s;
+            got = true;
+            if t.version != PROTOCOL_VERSION {
+                version_mismatch("telemetry", t.version);
+            }
+            report.samples += 1;
+            lat.push(t.t_publish_ns.saturating_sub(t.t_state_ns));
+            comp.push(t.compute_ns);
+            report.first_tick.get_or_insert(t.tick);
+            report.last_tick = Some(t.tick);
+            report.daemon_misses = t.misses;
+            if let Some(p) = &last {
+                if t.tick > p.tick + 1 {
+                    report.lost_samples += t.tick - p.tick - 1;
+                }
+                let off_now = t.plant_seq.wrapping_sub(t.tick);
+                let off_before = p.plant_seq.wrapping_sub(p.tick);
+                if off_now != off_before && t.tick == p.tick + 1 {
+                    report.daemon_seq_gaps += 1;
+                }
+            }
+            if t.has(Telemetry::FLAG_SAFETY_LIMITED) {
+                report.safety_limited_ticks += 1;
+            }
+            if t.has(Telemetry::FLAG_NON_FINITE) {
+                report.non_finite_ticks += 1;
+            }
+            if t.has(Telemetry::FLAG_OVERRUN) {
+                report.overrun_ticks += 1;
+            }
+            let new_segment = current
+                .as_ref()
+                .is_none_or(|s| s.mechanism_id != t.mechanism_id || s.gain_set_id != t.gain_set_id);
+            if new_segment {
+                if let Some(s) = current.take() {
+                    report.segments.push(s);
+                }
+                current = Some(Segment {
+                    mechanism_id: t.mechanism_id,
+                    gain_set_id: t.gain_set_id,
+                    first_plant_seq: t.plant_seq,
+                    ..Segment::default()
+                });
+            }
+            let seg = current.as_mut().context("segment")?;
+            if seg.mechanism.is_empty()
+                && let Some((m, g)) = names.get(&t.gain_set_id)
+            {
+                seg.mechanism = m.clone();
+                seg.gain_set = g.clone();
+            }
+            seg.samples += 1;
+            seg.last_plant_seq = t.plant_seq;
+            let running = LifecycleState::from_u8(t.lifecycle) == Ok(LifecycleState::Active);
+            if running && !seg.mechanism.is_empty() {
+                seg.running_samples += 1;
+                let lay = layouts
+                    .entry(seg.mechanism.clone())
+                    .or_insert_with(|| layout(&shared_model, &seg.mechanism));
+                if let (Some((idx, rcm)), Ok(z), Ok(q)) = (lay, t.z_c(), t.q())
+                    && idx.iter().all(|&i| i < z.len())
+                {
+                    let e = Vector3::new(z[idx[0]], z[idx[1]], z[idx[2]]).norm();
+                    seg.tip_sq_sum += e * e;
+                    seg.tip_n += 1;
+                    seg.tip_error_max_m = Some(seg.tip_error_max_m.map_or(e, |m: f64| m.max(e)));
+                    let d = kin.shaft_distance(q, rcm);
+                    seg.rcm_distance_max_m =
+                        Some(seg.rcm_distance_max_m.map_or(d, |m: f64| m.max(d)));
+                }
+            }
+            last = Some(t);
+        }
+        if got {
+            last_rx = Instant::now();
+        }
+        if a.follow && last_print.elapsed() >= Duration::from_secs(1) {
+            last_print = Instant::now();
+            if let Some(t) = &last {
+                eprintln!(
+                    "watch: tick {} plant seq {} lifecycle {} mechanism id {} gains id {}",
+                    t.tick,
+                    t.plant_seq,
+                    LifecycleState::from_u8(t.lifecycle).map_or("?", |l| l.name()),
+                    t.mechanism_id,
+                    t.gain_set_id
+                );
+            }
+        }
+        if a.duration
+            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        if report.samples > 0 && last_rx.elapsed().as_secs_f64() >= a.idle {
+            break;
+        }
+        if report.samples == 0
+            && a.duration.is_none()
+            && start.elapsed().as_secs_f64() >= a.conn.timeout.max(a.idle)
+        {
+            anyhow::bail!(
+                "no telemetry from a daemon under prefix '{}' within {} s",
+                a.conn.prefix,
+                a.conn.timeout.max(a.idle)
+            );
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    if let Some(s) = current.take() {
+        report.segments.push(s);
+    }
+    report.latency_us = latency(&mut lat);
+    report.compute_us = latency(&mut comp);
+    for s in &mut report.segments {
+        if s.tip_n > 0 {
+            s.tip_error_rms_m = Some((s.tip_sq_sum / s.tip_n as f64).sqrt());
+        }
+    }
+    if a.conn.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+fn mm(x: Option<f64>) -> String {
+    x.map_or("     n/a".into(), |v| format!("{:8.3}", v * 1e3))
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "telemetry: {} samples (ticks {}..{}), {} lost by this subscriber, {} daemon sequence gaps, {} daemon misses",
+        r.samples,
+        r.first_tick.unwrap_or(0),
+        r.last_tick.unwrap_or(0),
+        r.lost_samples,
+        r.daemon_seq_gaps,
+        r.daemon_misses
+    );
+    println!(
+        "ticks with safety limiting: {}, non-finite controller output: {}, overruns: {}",
+        r.safety_limited_ticks, r.non_finite_ticks, r.overrun_ticks
+    );
+    for (what, l) in [
+        ("state -> answer latency", &r.latency_us),
+        ("controller compute", &r.compute_us),
+    ] {
+        if let Some(l) = l {
+            println!(
+                "{what}: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+                l.p50, l.p99, l.p999, l.max
+            );
+        }
+    }
+    println!(
+        "swaps applied (events): {} mechanism, {} gain set; rejections: {}",
+        r.mechanism_swaps, r.gain_swaps, r.rejections
+    );
+    for m in &r.rejection_messages {
+        println!("  rejected: {m}");
+    }
+    println!(
+        "{:<22} {:<28} {:>9} {:>9} {:>12} {:>12} {:>14}",
+        "mechanism", "gains", "ticks", "running", "tip RMS mm", "tip max mm", "RCM dist max mm"
+    );
+    for s in &r.segments {
+        println!(
+            "{:<22} {:<28} {:>9} {:>9} {:>12} {:>12} {:>14}",
+            if s.mechanism.is_empty() {
+                "(none)"
+            } else {
+                &s.mechanism
+            },
+            if s.gain_set.is_empty() {
+                "(none)"
+            } else {
+                &s.gain_set
+            },
+            s.samples,
+            s.running_samples,
+            mm(s.tip_error_rms_m),
+            mm(s.tip_error_max_m),
+            mm(s.rcm_distance_max_m)
+        );
+    }
+}

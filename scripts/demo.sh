@@ -6,7 +6,8 @@
 #  2. live swaps with trocarctl while the loop runs: Virtual Instrument, then relaxed RCM;
 #  3. trocard at 1 kHz (the Panda's rate, holding the joints) refuses the paper's Table 1
 #     gains: unstable there with a zero-order hold and one sample of delay;
-#  4. a report made from what the daemon published (telemetry, events, status).
+#  4. a report made from what the daemon published (telemetry, events, status), and an
+#     MCAP recording of the run (inspected and plotted) in demo-out/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -15,7 +16,9 @@ cargo build --release --workspace --bins
 BIN="${CARGO_TARGET_DIR:-target}/release"
 "$BIN/trocarctl" model info --urdf models/panda_instrument.urdf
 
-WORK="$(mktemp -d)"
+WORK="$PWD/demo-out"
+rm -rf "$WORK"
+mkdir -p "$WORK"
 PREFIX="demo/$$"
 PIDS=()
 cleanup() {
@@ -55,6 +58,11 @@ PIDS+=("$WATCH")
     >"$WORK/report.json" 2>/dev/null &
 WATCH_JSON=$!
 PIDS+=("$WATCH_JSON")
+"$BIN/trocarctl" record "$WORK/demo.mcap" --prefix "$PREFIX" --model models/panda_instrument.urdf \
+    --mechanism prismatic_extension >"$WORK/record.log" 2>&1 &
+RECORD=$!
+PIDS+=("$RECORD")
+sleep 1
 "$BIN/trocar-sim" --config deploy/sim.toml --prefix "$PREFIX" --rate "$RATE" --duration "$DURATION" \
     --summary "$WORK/sim.json" >"$WORK/sim.log" 2>&1 &
 SIM=$!
@@ -80,6 +88,8 @@ ctl gains get
 wait "$SIM" || true
 say "plant finished"
 tail -n 1 "$WORK/sim.log"
+kill -INT "$RECORD" 2>/dev/null || true
+wait "$RECORD" || echo "(recorder exit status $?)"
 wait "$WATCH" || true
 wait "$WATCH_JSON" || true
 ctl status
@@ -113,4 +123,8 @@ wait "$D1K" 2>/dev/null || true
 
 say "report (from the daemon's telemetry, events and status)"
 cat "$WORK/report.txt"
-echo "(JSON: $WORK/report.json; logs: $WORK)"
+
+say "the MCAP recording of the run (open it in Foxglove, or:)"
+"$BIN/trocarctl" inspect "$WORK/demo.mcap"
+"$BIN/trocarctl" plot "$WORK/demo.mcap" --out "$WORK/plots" --model models/panda_instrument.urdf
+echo "(report JSON: $WORK/report.json; recording: $WORK/demo.mcap; plots: $WORK/plots; logs: $WORK)"

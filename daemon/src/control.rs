@@ -783,36 +783,43 @@ impl Control {
                 }
             };
             let req: CommandRequest = *active;
-            let outcome = self.handle(&req);
-            let (m, g) = self.ids();
-            let kind_name = CommandKind::from_u32(req.kind).map_or("unknown", |k| k.name());
-            eprintln!(
-                "trocard: request {} ({kind_name}): {} — {}",
-                req.request_id,
-                if outcome.accepted {
-                    "accepted"
-                } else {
-                    "rejected"
-                },
-                outcome.reason
-            );
-            if !outcome.accepted {
-                let seq = self.shared.plant_seq.load(Ordering::Relaxed);
-                let msg = outcome.reason.clone();
-                self.event(EventKind::Rejection, seq, 0, req.request_id, req.kind, &msg);
-            }
-            let resp = CommandResponse::new(
-                &req,
-                outcome.accepted,
-                self.lifecycle().wire(),
-                m,
-                g,
-                &outcome.reason,
-            );
+            let resp = self.answer(&req);
             if let Err(e) = self.ports.respond(&active, &resp) {
                 eprintln!("trocard: cannot answer request {}: {e}", req.request_id);
             }
         }
+    }
+
+    /// Handles one request as the command server does (validate, swap, query; log it;
+    /// publish a `rejection` event when refused) and returns its response. Any bytes in
+    /// `req` (version, kind, length, payload) get an answer with a non-empty reason.
+    pub fn answer(&mut self, req: &CommandRequest) -> CommandResponse {
+        let outcome = self.handle(req);
+        let (m, g) = self.ids();
+        let kind_name = CommandKind::from_u32(req.kind).map_or("unknown", |k| k.name());
+        eprintln!(
+            "trocard: request {} ({kind_name}): {} — {}",
+            req.request_id,
+            if outcome.accepted {
+                "accepted"
+            } else {
+                "rejected"
+            },
+            outcome.reason
+        );
+        if !outcome.accepted {
+            let seq = self.shared.plant_seq.load(Ordering::Relaxed);
+            let msg = outcome.reason.clone();
+            self.event(EventKind::Rejection, seq, 0, req.request_id, req.kind, &msg);
+        }
+        CommandResponse::new(
+            req,
+            outcome.accepted,
+            self.lifecycle().wire(),
+            m,
+            g,
+            &outcome.reason,
+        )
     }
 
     fn publish_status(&mut self, force: bool) {

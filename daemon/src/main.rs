@@ -31,6 +31,7 @@ struct Cli {
 }
 
 fn main() {
+    trocar_protocol::init_iceoryx2_logging();
     match run() {
         Ok(code) => std::process::exit(code),
         Err(e) => {

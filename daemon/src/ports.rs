@@ -22,6 +22,7 @@ use core::time::Duration;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
@@ -268,10 +269,12 @@ impl RtPorts {
 
     /// Blocks until the plant notifies `joint_state_ready` or `timeout` passes.
     pub fn wait_state_ready(&self, timeout: Duration) -> Result<(), PortsError> {
-        self.state_ready
-            .timed_wait(|_| {}, timeout)
-            .map_err(err("wait", self.names.joint_state_ready()))?;
-        Ok(())
+        // A signal (SIGTERM, SIGINT) interrupting the wait is not an error: the caller
+        // checks its stop flag next.
+        match self.state_ready.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(err("wait", self.names.joint_state_ready())(e)),
+        }
     }
 
     /// Publishes the torque command and notifies `torque_ready`.

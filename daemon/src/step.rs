@@ -259,6 +259,10 @@ pub struct ControlStep {
     feedforward: [f64; MAX_JOINTS],
     tau: [f64; MAX_JOINTS],
     raw: [f64; MAX_JOINTS],
+    /// Last finite joint state (rad, rad/s), used to hold on a non-finite sample.
+    good_q: [f64; MAX_JOINTS],
+    good_qd: [f64; MAX_JOINTS],
+    good_state: bool,
 }
 
 impl ControlStep {
@@ -315,6 +319,9 @@ impl ControlStep {
             feedforward: [0.0; MAX_JOINTS],
             tau: [0.0; MAX_JOINTS],
             raw: [0.0; MAX_JOINTS],
+            good_q: [0.0; MAX_JOINTS],
+            good_qd: [0.0; MAX_JOINTS],
+            good_state: false,
         };
         step.publish_shared();
         step.shared
@@ -510,7 +517,10 @@ impl ControlStep {
         let mut skipped = 0;
         if let Some(last) = self.last {
             if state.seq <= last.seq || state.t_ns <= last.t_ns {
-                return (HoldReason::OutOfOrder, 0, state.seq < last.seq);
+                // A restarted plant counts from 0 again on a newer clock; a late
+                // (reordered) or repeated sample is not newer than the last one.
+                let restart = state.seq < last.seq && state.t_ns > last.t_ns;
+                return (HoldReason::OutOfOrder, 0, restart);
             }
             skipped = state.seq - last.seq - 1;
             if skipped > self.cfg.max_seq_gap {
@@ -726,8 +736,20 @@ impl ControlStep {
         }
         let mut q = [0.0; MAX_JOINTS];
         let mut qd = [0.0; MAX_JOINTS];
-        q[..n].copy_from_slice(&state.q[..n]);
-        qd[..n].copy_from_slice(&state.qd[..n]);
+        if problem == HoldReason::BadState && self.good_state {
+            // Nothing of a non-finite sample is usable: hold at the last finite state (so
+            // the gravity feed-forward is not dropped for this tick).
+            q = self.good_q;
+            qd = self.good_qd;
+        } else {
+            q[..n].copy_from_slice(&state.q[..n]);
+            qd[..n].copy_from_slice(&state.qd[..n]);
+        }
+        if problem != HoldReason::BadState {
+            self.good_q = q;
+            self.good_qd = qd;
+            self.good_state = true;
+        }
         let (q, qd) = (&q[..n], &qd[..n]);
 
         self.apply_commands(seq);
@@ -980,7 +1002,11 @@ impl ControlStep {
     pub fn on_timeout(&mut self) {
         let seq = self.last.map_or(0, |l| l.seq);
         self.apply_commands(seq);
-        self.misses += 1;
+        // A miss is a tick the running loop should have made; waiting for a plant that has
+        // not started (or has gone) is not one.
+        if self.lifecycle == Lifecycle::Running {
+            self.misses += 1;
+        }
         self.fresh_run = 0;
         match self.lifecycle {
             Lifecycle::Running => {

@@ -111,9 +111,14 @@ pub struct CaseComparison {
 impl CaseComparison {
     /// Row for `case` from its figure run's summary; stability statements added by the caller.
     pub fn from_summary(case: &PaperCase, s: &RunSummary) -> Self {
+        Self::from_run(case.key, case.label, s)
+    }
+
+    /// Row keyed `key`, titled `label`, from a figure run's summary.
+    pub fn from_run(key: &str, label: &str, s: &RunSummary) -> Self {
         CaseComparison {
-            key: case.key.to_string(),
-            label: case.label.to_string(),
+            key: key.to_string(),
+            label: label.to_string(),
             mechanism: s.mechanism.clone(),
             gains: s.gains.clone(),
             control: s.control.clone(),
@@ -229,9 +234,27 @@ impl Comparison {
                 lin_low,
             ));
         }
+        let sampled: Vec<&str> = self
+            .cases
+            .iter()
+            .filter(|c| !c.control.starts_with("continuous"))
+            .map(|c| c.label.as_str())
+            .collect();
+        let timing = if sampled.is_empty() {
+            "continuous controller".to_string()
+        } else {
+            format!(
+                "continuous controller except {} (sampled: {})",
+                sampled.join(", "),
+                self.cases
+                    .iter()
+                    .find(|c| !c.control.starts_with("continuous"))
+                    .map_or("", |c| c.control.as_str())
+            )
+        };
         s.push_str(&format!(
-            "\nFigure runs: continuous controller (called every {:.0} µs plant sub-step), {} s of the \
-             eight curve, start at rest on the centre pose. Stability columns: controller sampled \
+            "\nFigure runs: {timing}; continuous = called every {:.0} µs plant sub-step; {} s of the \
+             eight curve, start at rest on the centre pose; \"–\" = the run diverged. Stability columns: controller sampled \
              with zero-order hold and one sample of state-to-torque delay; \"simulated\" = \
              {} s closed-loop runs on the nonlinear plant, \"linearised\" = spectral radius of \
              the sampled linearisation along the eight (ρ < 1 stable).\n",

@@ -55,6 +55,30 @@ pub const GAIN_PRESETS: &[(&str, &str)] = &[
         include_str!("../../config/gains/paper_relaxed_rcm_disk.toml"),
     ),
     (
+        "synth_pe_w20",
+        include_str!("../../config/gains/synth_pe_w20.toml"),
+    ),
+    (
+        "synth_pe_w20_1khz",
+        include_str!("../../config/gains/synth_pe_w20_1khz.toml"),
+    ),
+    (
+        "synth_vi_w20",
+        include_str!("../../config/gains/synth_vi_w20.toml"),
+    ),
+    (
+        "synth_vi_w20_1khz",
+        include_str!("../../config/gains/synth_vi_w20_1khz.toml"),
+    ),
+    (
+        "synth_vi_w100",
+        include_str!("../../config/gains/synth_vi_w100.toml"),
+    ),
+    (
+        "synth_vi_w100_1khz",
+        include_str!("../../config/gains/synth_vi_w100_1khz.toml"),
+    ),
+    (
         "cartesian_impedance_default",
         include_str!("../../config/gains/cartesian_impedance_default.toml"),
     ),

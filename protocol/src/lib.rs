@@ -43,6 +43,14 @@ pub const MAX_JOINTS: usize = 8;
 /// Capacity of the virtual-mechanism coordinate vector `z_c` in [`Telemetry`].
 pub const MAX_COORDS: usize = 16;
 
+/// Sets iceoryx2's log level for a trocar process: `IOX2_LOG_LEVEL` when set (e.g.
+/// `IOX2_LOG_LEVEL=Info`), else errors only. trocar configures its services in code, so
+/// iceoryx2's start-up warning that no config file was found is expected and hidden.
+/// Call once at the start of `main`, before the first node is created.
+pub fn init_iceoryx2_logging() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
 /// Reads `CLOCK_MONOTONIC`, ns. Every `t_ns` field of this protocol uses this clock, so times
 /// taken by different processes on one host compare directly. Returns 0 if the clock fails.
 pub fn monotonic_ns() -> u64 {

@@ -22,8 +22,9 @@ pub const JOINT_STATE_MAX_SUBSCRIBERS: usize = 8;
 
 /// `torque`: no history, so a restarted plant never sees an answer meant for an earlier run.
 pub const TORQUE_HISTORY: usize = 0;
-/// `torque`: largest subscriber queue.
-pub const TORQUE_MAX_BUFFER: usize = 16;
+/// `torque`: largest subscriber queue: 0.5 s at 8 kHz for a recorder (the plant uses
+/// [`TORQUE_PLANT_BUFFER`]).
+pub const TORQUE_MAX_BUFFER: usize = 4096;
 /// `torque`: queue of the plant's subscriber (it drains and keeps the matching `seq`).
 pub const TORQUE_PLANT_BUFFER: usize = 16;
 /// `torque`: one publisher, so two controllers can never command the robot at once.

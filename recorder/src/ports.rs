@@ -3,7 +3,7 @@
 //! | service (`<prefix>/…`) | pattern | recorder side | queue |
 //! |---|---|---|---|
 //! | `joint_state` | pub-sub `JointState` | subscriber | 4096 (`qos::JOINT_STATE_MAX_BUFFER`) |
-//! | `torque` | pub-sub `TorqueCommand` | subscriber | 16 (`qos::TORQUE_MAX_BUFFER`) |
+//! | `torque` | pub-sub `TorqueCommand` | subscriber | 4096 (`qos::TORQUE_MAX_BUFFER`) |
 //! | `telemetry` | pub-sub `Telemetry` | subscriber | 4096 |
 //! | `events` | pub-sub `Event` | subscriber | 4096 |
 //! | `status` | pub-sub `Status` | subscriber | 16 |

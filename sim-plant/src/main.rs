@@ -8,6 +8,7 @@ use clap::Parser;
 use trocar_sim_plant::config::{Cli, SimConfig};
 
 fn main() -> anyhow::Result<()> {
+    trocar_protocol::init_iceoryx2_logging();
     let cli = Cli::parse();
     let cfg = SimConfig::load(&cli).context("trocar-sim configuration")?;
     let stop = Arc::new(AtomicBool::new(false));

@@ -18,6 +18,7 @@ use core::fmt::Display;
 use core::time::Duration;
 
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -226,10 +227,12 @@ impl PlantPorts {
 
     /// Blocks until `torque_ready` is notified or `timeout` passes; drains all notifications.
     pub fn wait_torque_ready(&self, timeout: Duration) -> Result<(), PortsError> {
-        self.torque_ready
-            .timed_wait(|_| {}, timeout)
-            .map_err(err("wait", self.names.torque_ready()))?;
-        Ok(())
+        // A signal (SIGTERM, SIGINT) interrupting the wait is not an error: the caller
+        // checks its stop flag next.
+        match self.torque_ready.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(err("wait", self.names.torque_ready())(e)),
+        }
     }
 
     /// Publishes an event (faults, recoveries) on `events`.
@@ -305,10 +308,12 @@ impl ControllerPorts {
 
     /// Blocks until `joint_state_ready` is notified or `timeout` passes.
     pub fn wait_state_ready(&self, timeout: Duration) -> Result<(), PortsError> {
-        self.state_ready
-            .timed_wait(|_| {}, timeout)
-            .map_err(err("wait", self.names.joint_state_ready()))?;
-        Ok(())
+        // A signal (SIGTERM, SIGINT) interrupting the wait is not an error: the caller
+        // checks its stop flag next.
+        match self.state_ready.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(err("wait", self.names.joint_state_ready())(e)),
+        }
     }
 
     /// Publishes `command` and notifies `torque_ready`.

@@ -19,7 +19,7 @@ const URDF: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../models/panda_instrument.urdf"
 );
-/// The placeholder centre pose of `config/sim.toml` (π/6 and −2π/3 written exactly).
+/// The generic test pose of `config/sim.toml` (π/6 and −2π/3 written exactly).
 const Q0: [f64; 7] = [0.0, FRAC_PI_6, 0.0, -2.0 * FRAC_PI_3, 0.0, 2.6, 0.0];
 const OFFSET: [f64; 7] = [0.1, -0.1, 0.1, 0.1, -0.1, 0.1, 0.1];
 /// Upper bound on any wait in these tests, so a broken plant fails instead of hanging.
@@ -346,6 +346,26 @@ fn lockstep_killed_controller_times_out_cleanly() {
     assert_eq!(count(&s, "steps"), count(&s, "answered") + 2);
     assert_eq!(count(&s, "faults"), 0);
     assert!(out.contains("controller lost"), "{out}");
+}
+
+#[test]
+fn sigterm_while_lockstep_waits_for_an_answer_ends_cleanly_with_a_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let summary = dir.path().join("summary.json");
+    let prefix = unique_prefix("lockstep_sigterm");
+    // No controller: the plant sits in its (event) wait for the first answer.
+    let plant = spawn_plant(
+        &prefix,
+        &summary,
+        &["--max-steps", "1000", "--wait", "event"],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: sending a signal to our own child process.
+    unsafe { libc::kill(plant.id() as i32, libc::SIGTERM) };
+    let (status, out, s) = finish_plant(plant, &summary);
+    assert!(status.success(), "{status}: {out}");
+    assert_eq!(s["end"], "signal", "{s}");
+    assert_eq!(count(&s, "faults"), 0);
 }
 
 #[test]

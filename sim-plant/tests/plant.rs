@@ -13,7 +13,7 @@ const URDF: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../models/panda_instrument.urdf"
 );
-/// The placeholder centre pose of `config/sim.toml` (π/6 and −2π/3 written exactly).
+/// The generic test pose of `config/sim.toml` (π/6 and −2π/3 written exactly).
 const Q0: [f64; 7] = [0.0, FRAC_PI_6, 0.0, -2.0 * FRAC_PI_3, 0.0, 2.6, 0.0];
 const QD0: [f64; 7] = [0.3, -0.2, 0.4, 0.1, -0.5, 0.3, 0.6];
 

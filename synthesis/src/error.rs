@@ -1,6 +1,7 @@
 //! Error type of the crate.
 
 use crate::certify::Certificate;
+use crate::spec::SpringCap;
 
 /// Everything that can go wrong while building, solving or certifying a synthesis problem.
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +87,24 @@ pub enum SynthesisError {
     /// A dense linear-algebra step failed (singular system, non-converged Schur form).
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// The sampling-aware design found no certified gains at the control rate: the L2-gain
+    /// LMI became infeasible under the per-spring caps the rate requires, or the caps
+    /// could not be tightened further.
+    #[error(
+        "no certified gains at {rate_hz} Hz with {delay_samples} sample(s) of delay after {solves} LMI solve(s): {reason}"
+    )]
+    SamplingInfeasible {
+        /// Control rate, Hz.
+        rate_hz: f64,
+        /// Delay model, samples.
+        delay_samples: usize,
+        /// LMI solves run.
+        solves: u32,
+        /// What failed, with the caps in force.
+        reason: String,
+        /// Per-spring caps of the last attempt (dim n).
+        caps: Vec<SpringCap>,
+    },
     /// The solver returned gains that fail the independent certification.
     #[error("synthesized gains failed certification: {}", .0.summary())]
     CertificationFailed(Box<Certificate>),

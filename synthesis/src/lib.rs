@@ -13,6 +13,7 @@ pub mod expm;
 pub mod hinf;
 mod lmi;
 pub mod pose;
+pub mod rate_caps;
 pub mod sampled;
 pub mod spec;
 pub mod synthesize;
@@ -28,11 +29,14 @@ pub use expm::{expm, zoh};
 pub use hinf::{HinfNorm, hinf_norm, hinf_norm_tol, peak_gain_sweep, sigma_max_at};
 pub use lmi::SolverReport;
 pub use pose::{LinearizedPose, PoseModel};
+pub use rate_caps::{caps_for_rate, modal_rate, radius_sensitivities, rate_limits, tighten_caps};
 pub use sampled::{
     ALPHA_SAFETY, RateSearch, alpha_for_rate, critical_omega_t, lowest_stable_rate,
     lowest_stable_rate_models, sampled_closed_loop, sampled_spectral_radius,
     sampled_spectral_radius_model,
 };
-pub use spec::{GainBound, GammaMode, SamplingDesign, SolverSettings, SynthesisSpec, Weight};
+pub use spec::{
+    GainBound, GammaMode, SamplingDesign, SolverSettings, SpringCap, SynthesisSpec, Weight,
+};
 pub use synthesize::{SynthesisResult, synthesize, synthesize_models};
 pub use task::{DesignPose, GridSpec, TaskError, TaskSpec, design_poses};

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::SynthesisError;
 use crate::pose::PoseModel;
-use crate::spec::{GainBound, SolverSettings};
+use crate::spec::{GainBound, SolverSettings, SpringCap};
 
 /// Per-pose data the LMIs need (all in spring coordinates).
 #[derive(Debug, Clone)]
@@ -53,7 +53,8 @@ pub(crate) struct LmiProblem {
     pub n: usize,
     pub gamma: GammaVar,
     pub eps: f64,
-    pub gain_bound: Option<GainBound>,
+    /// Per-spring `(1/k_max^2, 1/c_max^2)`, 0 = unbounded; empty = no bound at all.
+    pub bounds: Vec<[f64; 2]>,
     pub alpha: Option<f64>,
     pub min_decay: f64,
     pub settings: SolverSettings,
@@ -76,6 +77,28 @@ pub struct SolverReport {
     pub variables: usize,
     /// Number of conic constraint rows.
     pub constraint_rows: usize,
+}
+
+/// Per-spring inverse squared bounds `(1/k_max^2, 1/c_max^2)` (0 = unbounded) from a
+/// global bound and per-spring caps (the smaller bound wins); empty if nothing is bounded.
+pub(crate) fn inverse_square_bounds(
+    n: usize,
+    global: Option<GainBound>,
+    caps: Option<&[SpringCap]>,
+) -> Vec<[f64; 2]> {
+    let inv = |b: Option<f64>| b.map_or(0.0, |v| 1.0 / (v * v));
+    let out: Vec<[f64; 2]> = (0..n)
+        .map(|j| {
+            let cap = caps.and_then(|c| c.get(j)).copied().unwrap_or_default();
+            let (gk, gc) = global.map_or((None, None), |g| (Some(g.k_max), Some(g.c_max)));
+            [inv(gk).max(inv(cap.k_max)), inv(gc).max(inv(cap.c_max))]
+        })
+        .collect();
+    if out.iter().all(|b| b[0] == 0.0 && b[1] == 0.0) {
+        Vec::new()
+    } else {
+        out
+    }
 }
 
 /// Raw LMI solution.
@@ -198,7 +221,8 @@ struct Layout {
     n: usize,
     gamma: Option<usize>,
     mu: usize,
-    sigma: Option<usize>,
+    /// Auxiliary `sigma_j` of each bounded spring.
+    sigma: Vec<Option<usize>>,
     total: usize,
 }
 
@@ -283,10 +307,17 @@ pub(crate) fn solve(
     if use_mu {
         next += n;
     }
-    let sigma = prob.gain_bound.map(|_| {
-        next += n;
-        next - n
-    });
+    let sigma: Vec<Option<usize>> = (0..n)
+        .map(|j| {
+            prob.bounds
+                .get(j)
+                .filter(|b| b[0] > 0.0 || b[1] > 0.0)
+                .map(|_| {
+                    next += 1;
+                    next - 1
+                })
+        })
+        .collect();
     let lay = Layout {
         n,
         gamma: gamma_idx,
@@ -360,23 +391,20 @@ pub(crate) fn solve(
         }
     }
 
-    if let (Some(bound), Some(sig)) = (prob.gain_bound, lay.sigma) {
-        let (ik2, ic2) = (
-            1.0 / (bound.k_max * bound.k_max),
-            1.0 / (bound.c_max * bound.c_max),
-        );
-        for j in 0..n {
-            // S_j - sigma_j diag(1/k_max^2, 1/c_max^2) >= 0.
-            let mut f = SymAffine::new(2);
-            f.add(0, 0, Some(lay.q1(j)), 1.0);
-            f.add(0, 1, Some(lay.q2(j)), 1.0);
-            f.add(1, 1, Some(lay.q3(j)), 1.0);
-            f.add(0, 0, Some(sig + j), -ik2);
-            f.add(1, 1, Some(sig + j), -ic2);
-            bld.psd(&f);
-            // [[sigma_j, l_j], [l_j^T, S_j]] >= 0.
-            bld.psd(&gain_schur(&lay, j, sig + j));
-        }
+    for j in 0..n {
+        let (Some(sig), Some(&[ik2, ic2])) = (lay.sigma[j], prob.bounds.get(j)) else {
+            continue;
+        };
+        // S_j - sigma_j diag(1/k_max^2, 1/c_max^2) >= 0.
+        let mut f = SymAffine::new(2);
+        f.add(0, 0, Some(lay.q1(j)), 1.0);
+        f.add(0, 1, Some(lay.q2(j)), 1.0);
+        f.add(1, 1, Some(lay.q3(j)), 1.0);
+        f.add(0, 0, Some(sig), -ik2);
+        f.add(1, 1, Some(sig), -ic2);
+        bld.psd(&f);
+        // [[sigma_j, l_j], [l_j^T, S_j]] >= 0.
+        bld.psd(&gain_schur(&lay, j, sig));
     }
 
     let mut obj = vec![0.0; lay.total];

@@ -68,17 +68,29 @@ pub fn sampled_closed_loop(
             reason: "must be finite and > 0",
         });
     }
-    let n = model.n;
     let (phi, gamma) = plant_zoh(model, period_s)?;
+    Ok(closed_loop_from_zoh(&phi, &gamma, k, c, delay_samples))
+}
+
+/// [`sampled_closed_loop`] from a precomputed zero-order-hold plant `(Phi, Gamma)`
+/// (2n x 2n, 2n x n) and gains `k`, `c` (dim n): dim `2n + d n`.
+pub(crate) fn closed_loop_from_zoh(
+    phi: &DMatrix<f64>,
+    gamma: &DMatrix<f64>,
+    k: &[f64],
+    c: &[f64],
+    delay_samples: usize,
+) -> DMatrix<f64> {
+    let n = k.len();
     let kbar = gain_matrix(k, c);
     if delay_samples == 0 {
-        return Ok(phi - gamma * kbar);
+        return phi - gamma * kbar;
     }
     let d = delay_samples;
     let dim = 2 * n + d * n;
     let mut m = DMatrix::zeros(dim, dim);
-    m.view_mut((0, 0), (2 * n, 2 * n)).copy_from(&phi);
-    m.view_mut((0, 2 * n), (2 * n, n)).copy_from(&gamma);
+    m.view_mut((0, 0), (2 * n, 2 * n)).copy_from(phi);
+    m.view_mut((0, 2 * n), (2 * n, n)).copy_from(gamma);
     for i in 0..d - 1 {
         let r = 2 * n + i * n;
         for j in 0..n {
@@ -87,7 +99,7 @@ pub fn sampled_closed_loop(
     }
     let last = 2 * n + (d - 1) * n;
     m.view_mut((last, 0), (n, 2 * n)).copy_from(&(-kbar));
-    Ok(m)
+    m
 }
 
 /// Spectral radius of the sampled closed loop of one model (stable iff `< 1`).

@@ -93,6 +93,24 @@ pub enum SamplingDesign {
         /// Halvings of `alpha` tried when the sampled-data check fails.
         retries: u32,
     },
+    /// Per-spring caps on `k_j`, `c_j` derived from the rate and the poses' inertia, imposed
+    /// through the convex gain-bound constraints and tightened on the springs that drive the
+    /// unstable sampled mode until the sampled-data check passes; if the capped LMI is
+    /// infeasible, certified step-by-step reductions of those gains (see [`crate::rate_caps`]).
+    GainCaps {
+        /// LMI solves allowed after the first capped one.
+        retries: u32,
+    },
+}
+
+/// Upper bounds on one spring's gains (`None` = unbounded). Units: those of the spring
+/// coordinate (N/m or N·m/rad; N·s/m or N·m·s/rad).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SpringCap {
+    /// Largest stiffness `k_j`.
+    pub k_max: Option<f64>,
+    /// Largest damping `c_j`.
+    pub c_max: Option<f64>,
 }
 
 /// Interior-point solver settings (fixed for reproducibility; equilibration stays off).
@@ -128,6 +146,9 @@ pub struct SynthesisSpec {
     pub gamma: GammaMode,
     /// Bound on the gains; required by [`GammaMode::Minimize`].
     pub gain_bound: Option<GainBound>,
+    /// Per-spring caps (dim n, or empty = none), imposed like `gain_bound`; the sampling
+    /// design may tighten them further.
+    pub spring_caps: Vec<SpringCap>,
     /// Control rate, Hz; enables the sampled-data certification (and design, see `sampling`).
     pub control_rate_hz: Option<f64>,
     /// How the control rate enters the LMI.
@@ -154,11 +175,9 @@ impl Default for SynthesisSpec {
             w2: Weight::Scalar(0.0),
             gamma: GammaMode::Fixed(1.0),
             gain_bound: None,
+            spring_caps: Vec::new(),
             control_rate_hz: None,
-            sampling: SamplingDesign::PoleRegion {
-                alpha: None,
-                retries: 3,
-            },
+            sampling: SamplingDesign::GainCaps { retries: 8 },
             delay_samples: 1,
             min_decay: 0.1,
             eps: 1e-6,
@@ -196,6 +215,13 @@ impl SynthesisSpec {
             }
             if !(b.c_max.is_finite() && b.c_max > 0.0) {
                 return bad("gain_bound.c_max", b.c_max, "must be finite and > 0");
+            }
+        }
+        for cap in &self.spring_caps {
+            for v in [cap.k_max, cap.c_max].into_iter().flatten() {
+                if !(v.is_finite() && v > 0.0) {
+                    return bad("spring_caps", v, "caps must be finite and > 0");
+                }
             }
         }
         if let Some(r) = self.control_rate_hz

@@ -4,10 +4,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::certify::{Certificate, CertifySpec, CheckFailure, certify_models};
 use crate::error::SynthesisError;
-use crate::lmi::{GammaVar, LmiProblem, PoseLmiData, SolverReport, gains_from, solve};
+use crate::lmi::{
+    GammaVar, LmiProblem, PoseLmiData, SolverReport, gains_from, inverse_square_bounds, solve,
+};
 use crate::pose::{LinearizedPose, PoseModel};
+use crate::rate_caps;
 use crate::sampled::alpha_for_rate;
-use crate::spec::{GammaMode, SamplingDesign, SynthesisSpec};
+use crate::spec::{GammaMode, SamplingDesign, SpringCap, SynthesisSpec};
 
 /// Certified gains and how they were obtained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -20,7 +23,18 @@ pub struct SynthesisResult {
     pub gamma: f64,
     /// Pole-region bound of the accepted solve, 1/s (if any).
     pub alpha: Option<f64>,
-    /// LMI solves run (more than one when `alpha` was halved after a failed check).
+    /// Per-spring caps of the accepted solve (dim n), set by [`SamplingDesign::GainCaps`]
+    /// when the unconstrained design failed the sampled-data check.
+    #[serde(default)]
+    pub caps: Option<Vec<SpringCap>>,
+    /// Direct reductions of the LMI point's dominant gains applied after the last solve
+    /// (0 = `k`, `c` are the LMI's own point; see [`crate::rate_caps`]).
+    #[serde(default)]
+    pub reductions: u32,
+    /// Why the sampling design ended as it did (e.g. why the capped LMI was abandoned).
+    #[serde(default)]
+    pub note: Option<String>,
+    /// LMI solves run (more than one when the design was tightened after a failed check).
     pub solves: u32,
     /// Solver figures of the accepted solve.
     pub solver: SolverReport,
@@ -36,6 +50,120 @@ pub fn synthesize(
     spec.validate()?;
     let models = PoseModel::build_all(poses, spec.max_cond_jc)?;
     synthesize_models(&models, spec)
+}
+
+/// One solved and certified LMI.
+pub(crate) struct Attempt {
+    pub k: Vec<f64>,
+    pub c: Vec<f64>,
+    pub gamma: f64,
+    pub report: SolverReport,
+    pub certificate: Certificate,
+}
+
+impl Attempt {
+    /// True iff the certificate fails, and only on the sampled-data check.
+    pub fn fails_only_sampling(&self) -> bool {
+        !self.certificate.is_ok()
+            && self
+                .certificate
+                .failures
+                .iter()
+                .all(|f| matches!(f, CheckFailure::SampledUnstable { .. }))
+    }
+
+    pub fn into_result(
+        self,
+        alpha: Option<f64>,
+        caps: Option<Vec<SpringCap>>,
+        solves: u32,
+    ) -> SynthesisResult {
+        SynthesisResult {
+            k: self.k,
+            c: self.c,
+            gamma: self.gamma,
+            alpha,
+            caps,
+            reductions: 0,
+            note: None,
+            solves,
+            solver: self.report,
+            certificate: self.certificate,
+        }
+    }
+}
+
+/// Assembled per-pose data plus what every solve shares.
+pub(crate) struct Prepared<'a> {
+    pub models: &'a [PoseModel],
+    pub spec: &'a SynthesisSpec,
+    data: Vec<PoseLmiData>,
+    n: usize,
+}
+
+impl Prepared<'_> {
+    /// Solves the LMI with an optional pole region and per-spring caps, then certifies the
+    /// gains (at the spec's rate, with the spec's own gain bound).
+    pub fn attempt(
+        &self,
+        alpha: Option<f64>,
+        caps: Option<&[SpringCap]>,
+    ) -> Result<Attempt, SynthesisError> {
+        let spec = self.spec;
+        let merged = merge_caps(self.n, &spec.spring_caps, caps.unwrap_or(&[]));
+        let prob = LmiProblem {
+            n: self.n,
+            gamma: match spec.gamma {
+                GammaMode::Fixed(g) => GammaVar::Fixed(g),
+                GammaMode::Minimize => GammaVar::Minimize,
+            },
+            eps: spec.eps,
+            bounds: inverse_square_bounds(self.n, spec.gain_bound, Some(&merged)),
+            alpha,
+            min_decay: spec.min_decay,
+            settings: spec.solver,
+        };
+        let sol = solve(&prob, &self.data)?;
+        let (k, c) = gains_from(&sol)?;
+        let cspec = CertifySpec {
+            w1: spec.w1.clone(),
+            w2: spec.w2.clone(),
+            gamma: sol.gamma,
+            control_rate_hz: spec.control_rate_hz,
+            delay_samples: spec.delay_samples,
+            gain_bound: spec.gain_bound,
+            min_decay: spec.min_decay,
+        };
+        let certificate = certify_models(self.models, &k, &c, &cspec)?;
+        Ok(Attempt {
+            k,
+            c,
+            gamma: sol.gamma,
+            report: sol.report,
+            certificate,
+        })
+    }
+}
+
+/// Element-wise smaller of two cap lists (missing entries = unbounded), dim n.
+pub(crate) fn merge_caps(n: usize, a: &[SpringCap], b: &[SpringCap]) -> Vec<SpringCap> {
+    let min = |x: Option<f64>, y: Option<f64>| match (x, y) {
+        (Some(x), Some(y)) => Some(x.min(y)),
+        (x, None) => x,
+        (None, y) => y,
+    };
+    (0..n)
+        .map(|j| {
+            let (x, y) = (
+                a.get(j).copied().unwrap_or_default(),
+                b.get(j).copied().unwrap_or_default(),
+            );
+            SpringCap {
+                k_max: min(x.k_max, y.k_max),
+                c_max: min(x.c_max, y.c_max),
+            }
+        })
+        .collect()
 }
 
 /// [`synthesize`] on prebuilt models.
@@ -61,71 +189,63 @@ pub fn synthesize_models(
         }
         data.push(PoseLmiData::new(model, &ce));
     }
-    // Pole region only matters with a rate (or an explicit alpha).
-    let (mut alpha, retries) = match (spec.sampling, rate) {
-        (
-            SamplingDesign::PoleRegion {
-                alpha: Some(a),
-                retries,
-            },
-            _,
-        ) => (Some(a), retries),
-        (
-            SamplingDesign::PoleRegion {
-                alpha: None,
-                retries,
-            },
-            Some(r),
-        ) => (Some(alpha_for_rate(r, spec.delay_samples)?), retries),
-        _ => (None, 0),
+    if !spec.spring_caps.is_empty() && spec.spring_caps.len() != n {
+        return Err(SynthesisError::GainLength {
+            what: "spring_caps",
+            got: spec.spring_caps.len(),
+            expected: n,
+        });
+    }
+    let prep = Prepared {
+        models,
+        spec,
+        data,
+        n,
     };
+    match (spec.sampling, rate) {
+        (SamplingDesign::GainCaps { retries }, Some(r)) => rate_caps::design(&prep, r, retries),
+        (SamplingDesign::PoleRegion { alpha, retries }, r) => {
+            let start = match (alpha, r) {
+                (Some(a), _) => Some(a),
+                (None, Some(r)) => Some(alpha_for_rate(r, spec.delay_samples)?),
+                (None, None) => None,
+            };
+            pole_region(&prep, start, retries)
+        }
+        _ => {
+            let a = prep.attempt(None, None)?;
+            if a.certificate.is_ok() {
+                Ok(a.into_result(None, None, 1))
+            } else {
+                Err(SynthesisError::CertificationFailed(Box::new(a.certificate)))
+            }
+        }
+    }
+}
+
+/// Pole-region design: halves `alpha` after a sampled-data failure, up to `retries` times.
+fn pole_region(
+    prep: &Prepared<'_>,
+    start: Option<f64>,
+    retries: u32,
+) -> Result<SynthesisResult, SynthesisError> {
+    let mut alpha = start;
     let mut solves = 0;
     loop {
-        let prob = LmiProblem {
-            n,
-            gamma: match spec.gamma {
-                GammaMode::Fixed(g) => GammaVar::Fixed(g),
-                GammaMode::Minimize => GammaVar::Minimize,
-            },
-            eps: spec.eps,
-            gain_bound: spec.gain_bound,
-            alpha,
-            min_decay: spec.min_decay,
-            settings: spec.solver,
-        };
-        let sol = solve(&prob, &data)?;
+        let a = prep.attempt(alpha, None)?;
         solves += 1;
-        let (k, c) = gains_from(&sol)?;
-        let cspec = CertifySpec {
-            w1: spec.w1.clone(),
-            w2: spec.w2.clone(),
-            gamma: sol.gamma,
-            control_rate_hz: rate,
-            delay_samples: spec.delay_samples,
-            gain_bound: spec.gain_bound,
-            min_decay: spec.min_decay,
-        };
-        let certificate = certify_models(models, &k, &c, &cspec)?;
-        if certificate.is_ok() {
-            return Ok(SynthesisResult {
-                k,
-                c,
-                gamma: sol.gamma,
-                alpha,
-                solves,
-                solver: sol.report,
-                certificate,
-            });
+        if a.certificate.is_ok() {
+            return Ok(a.into_result(alpha, None, solves));
         }
-        let only_sampling = certificate
-            .failures
-            .iter()
-            .all(|f| matches!(f, CheckFailure::SampledUnstable { .. }));
         match alpha {
-            Some(a) if only_sampling && solves <= retries && a / 2.0 > spec.min_decay => {
-                alpha = Some(a / 2.0);
+            Some(al)
+                if a.fails_only_sampling()
+                    && solves <= retries
+                    && al / 2.0 > prep.spec.min_decay =>
+            {
+                alpha = Some(al / 2.0);
             }
-            _ => return Err(SynthesisError::CertificationFailed(Box::new(certificate))),
+            _ => return Err(SynthesisError::CertificationFailed(Box::new(a.certificate))),
         }
     }
 }

@@ -55,3 +55,43 @@ pub fn random_poses(n: usize, m: usize, count: usize, seed: u64) -> Vec<Lineariz
         })
         .collect()
 }
+
+/// Poses of [`random_poses`] (n springs) extended by a light virtual slider of mass
+/// `slider_mass` (kg) that the exogenous outputs do not see: `M_e = blkdiag(M, m_s)`,
+/// `J_c = R blkdiag(J_c, 1)` with `R` a 45° rotation of the last robot spring and the slider
+/// spring, so both springs (n + 1 in all) act on the slider and on the robot, like the
+/// prismatic extension's world-frame RCM springs. The light slider makes the damping of those
+/// springs fast; used to test sampling-aware designs.
+pub fn light_slider_poses(
+    n: usize,
+    m: usize,
+    count: usize,
+    seed: u64,
+    slider_mass: f64,
+) -> Vec<LinearizedPose> {
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    let mut rot = DMatrix::identity(n + 1, n + 1);
+    rot[(n - 1, n - 1)] = s;
+    rot[(n - 1, n)] = s;
+    rot[(n, n - 1)] = -s;
+    rot[(n, n)] = s;
+    random_poses(n, m, count, seed)
+        .into_iter()
+        .map(|p| {
+            let mut m_e = DMatrix::zeros(n + 1, n + 1);
+            m_e.view_mut((0, 0), (n, n)).copy_from(&p.m_e);
+            m_e[(n, n)] = slider_mass;
+            let mut j_c = DMatrix::zeros(n + 1, n + 1);
+            j_c.view_mut((0, 0), (n, n)).copy_from(&p.j_c);
+            j_c[(n, n)] = 1.0;
+            let mut j_d = DMatrix::zeros(m, n + 1);
+            j_d.view_mut((0, 0), (m, n)).copy_from(&p.j_d);
+            LinearizedPose {
+                name: p.name,
+                m_e,
+                j_c: &rot * j_c,
+                j_d,
+            }
+        })
+        .collect()
+}

@@ -1,5 +1,6 @@
 //! The paper's design task (PE and VI mechanisms, nine grid poses): prints synthesis
-//! figures, the certificate of the paper's Table 1 PE gains and sampled-data limits.
+//! figures (continuous time and rate-aware at 1 kHz), the certificate of the paper's
+//! Table 1 PE gains and sampled-data limits.
 //! Slow (minutes); run explicitly:
 //! `OPENBLAS_NUM_THREADS=1 cargo test --release -p trocar-synthesis --test paper_task -- --ignored --nocapture`
 #![allow(clippy::unwrap_used)]
@@ -81,6 +82,34 @@ fn paper_task_figures() {
             "  lowest stable rate (d = 0, d = 1): {:?} Hz",
             rates(&poses, &r.k, &r.c)
         );
+        // Rate-aware design at 1 kHz with one sample of delay (the default sampling design).
+        let spec = SynthesisSpec {
+            control_rate_hz: Some(1000.0),
+            ..spec
+        };
+        let t = Instant::now();
+        let r = synthesize(&poses, &spec).unwrap();
+        let worst = r
+            .certificate
+            .poses
+            .iter()
+            .map(|p| p.hinf_norm)
+            .fold(0.0, f64::max);
+        println!(
+            "  at 1 kHz: {} solves, {} reductions, total {:.2} s; worst norm {worst:.4}, worst radius {:?}",
+            r.solves,
+            r.reductions,
+            t.elapsed().as_secs_f64(),
+            r.certificate.worst_sampled_radius()
+        );
+        println!("  k = {:.4?}\n  c = {:.4?}", r.k, r.c);
+        println!(
+            "  lowest stable rate (d = 0, d = 1): {:?} Hz",
+            rates(&poses, &r.k, &r.c)
+        );
+        for p in &poses {
+            assert!(sampled_spectral_radius(p, &r.k, &r.c, 1e-3).unwrap() < 1.0);
+        }
     }
     for alpha in [1500.0, 2000.0] {
         let spec = SynthesisSpec {

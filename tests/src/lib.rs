@@ -16,6 +16,8 @@ use anyhow::{Context, bail};
 use trocar_daemon::ports::CommandClient;
 use trocar_protocol::{CommandKind, CommandRequest, CommandResponse, Status, Telemetry};
 
+pub mod scripted;
+
 /// The binaries under test.
 #[derive(Debug, Clone)]
 pub struct Bins {

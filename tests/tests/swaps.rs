@@ -49,8 +49,9 @@ fn gain_and_mechanism_swaps_mid_run_keep_every_tick_and_the_rate_limit() {
     assert!(out.contains("spectral radius"), "{out}");
     let seq_gains = log.samples.last().unwrap().plant_seq;
 
-    log.drain_until(Duration::from_secs(60), "0.5 s more", |t| {
-        t.plant_seq > seq_gains + RATE as u64 / 2
+    // Long enough for the settling window below (0.45 s) plus well over 1000 samples.
+    log.drain_until(Duration::from_secs(60), "1 s more", |t| {
+        t.plant_seq > seq_gains + RATE as u64
     })
     .unwrap();
     let (code, out, err) =

@@ -18,7 +18,9 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use trocar_dynamics::Model;
-use trocar_experiment::paper::{CaseComparison, Comparison, LinearStability, PAPER_CASES};
+use trocar_experiment::paper::{
+    CaseComparison, Comparison, LinearStability, PAPER_CASES, PaperCase,
+};
 use trocar_experiment::run as sim;
 use trocar_experiment::{
     ControlMode, ExperimentConfig, RunResult, Trajectory, output, plot, stability,
@@ -31,14 +33,18 @@ use trocar_synthesis::{LinearizedPose, RateSearch};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Mechanism preset name (e.g. prismatic_extension) or mechanism TOML file.
-    #[arg(long, value_name = "NAME|FILE", required_unless_present = "paper")]
+    #[arg(long, value_name = "NAME|FILE", required_unless_present_any = ["paper", "cases"])]
     mechanism: Option<String>,
     /// Gain preset name (e.g. paper_pe_w20) or gain TOML file; default: the mechanism's default gains.
     #[arg(long, value_name = "NAME|FILE", conflicts_with = "paper")]
     gains: Option<String>,
     /// Run the paper's four cases and write the comparison table.
-    #[arg(long, conflicts_with = "mechanism")]
+    #[arg(long, conflicts_with_all = ["mechanism", "cases"])]
     paper: bool,
+    /// Run the cases of a case file (e.g. config/experiments/sampling.toml: paper,
+    /// continuous-time and rate-aware synthesized gains) and write the comparison table.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["mechanism", "gains"])]
+    cases: Option<std::path::PathBuf>,
     /// Simulated time, s (10 s = one full eight).
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     duration: f64,
@@ -109,9 +115,91 @@ pub fn run(args: Args) -> Result<()> {
         plot::load_font(&args.font)?;
     }
     if args.paper {
-        paper(&args, model)
+        let cases: Vec<CaseSpec> = PAPER_CASES.iter().map(CaseSpec::from).collect();
+        compare(&args, model, &cases, true)
+    } else if let Some(path) = &args.cases {
+        let cases = CaseFile::load(path)?;
+        compare(&args, model, &cases.case, false)
     } else {
         single(&args, model)
+    }
+}
+
+/// A case file (`--cases`): `[[case]]` tables, run in order.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CaseFile {
+    case: Vec<CaseSpec>,
+}
+
+/// One case of a comparison.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CaseSpec {
+    /// Short key: the output sub-directory name.
+    key: String,
+    /// Row and figure title.
+    label: String,
+    /// Mechanism preset name or file (relative to the working directory).
+    mechanism: String,
+    /// Gain preset name or file.
+    gains: String,
+    /// Timing of the figure run: `continuous` or a rate in Hz (zero-order hold, one sample
+    /// of delay).
+    #[serde(default = "continuous")]
+    control: String,
+}
+
+fn continuous() -> String {
+    "continuous".into()
+}
+
+impl From<&PaperCase> for CaseSpec {
+    fn from(c: &PaperCase) -> Self {
+        CaseSpec {
+            key: c.key.into(),
+            label: c.label.into(),
+            mechanism: c.mechanism.into(),
+            gains: c.gains.into(),
+            control: continuous(),
+        }
+    }
+}
+
+impl CaseFile {
+    fn load(path: &Path) -> Result<CaseFile> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--cases '{}': cannot read", path.display()))?;
+        let f: CaseFile = toml::from_str(&text)
+            .with_context(|| format!("--cases '{}': not a valid case file", path.display()))?;
+        if f.case.is_empty() {
+            bail!("--cases '{}': no [[case]] entries", path.display());
+        }
+        let mut keys = std::collections::BTreeSet::new();
+        for c in &f.case {
+            if c.key.is_empty()
+                || !c
+                    .key
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-')
+            {
+                bail!(
+                    "--cases '{}': case key '{}' must be non-empty [A-Za-z0-9_-] (it names a directory)",
+                    path.display(),
+                    c.key
+                );
+            }
+            if !keys.insert(c.key.clone()) {
+                bail!(
+                    "--cases '{}': case key '{}' appears twice",
+                    path.display(),
+                    c.key
+                );
+            }
+            parse_control(&c.control, false)
+                .with_context(|| format!("--cases '{}': case '{}'", path.display(), c.key))?;
+        }
+        Ok(f)
     }
 }
 
@@ -348,28 +436,35 @@ fn single(args: &Args, model: Arc<Model>) -> Result<()> {
     Ok(())
 }
 
-fn paper(args: &Args, model: Arc<Model>) -> Result<()> {
+/// Runs `cases` (figure run, then the sampled-rate statements) and writes the comparison;
+/// `paper_figures`: also the paper-layout figures (results.png, relaxed_rcm.png).
+fn compare(args: &Args, model: Arc<Model>, cases: &[CaseSpec], paper_figures: bool) -> Result<()> {
     let wall = Instant::now();
-    let cfg = base_config(args);
+    let base = base_config(args);
     output::create_dir(&args.out)?;
     let mut rows = Vec::new();
     let mut results = Vec::new();
-    for case in &PAPER_CASES {
-        let mech = load_mechanism(case.mechanism, model.clone())?;
-        let gains = load_gains(Some(case.gains), &mech)?;
-        let result = run_with_bar(case.label, &mech, &gains, &cfg)?;
-        let dir = args.out.join(case.key);
-        output::write_run(&dir, &mech, &result, case.label, !args.no_plots)?;
-        print_summary(case.label, &result);
-        let mut row = CaseComparison::from_summary(case, &result.summary);
+    for case in cases {
+        let mech = load_mechanism(&case.mechanism, model.clone())?;
+        let gains = load_gains(Some(&case.gains), &mech)?;
+        let cfg = ExperimentConfig {
+            control: parse_control(&case.control, false)?,
+            ..base.clone()
+        };
+        let label = case.label.as_str();
+        let result = run_with_bar(label, &mech, &gains, &cfg)?;
+        let dir = args.out.join(&case.key);
+        output::write_run(&dir, &mech, &result, label, !args.no_plots)?;
+        print_summary(label, &result);
+        let mut row = CaseComparison::from_run(&case.key, label, &result.summary);
         if !args.no_stability {
             let check = ExperimentConfig {
                 duration: args.check_duration,
-                ..cfg.clone()
+                ..base.clone()
             };
             let seed = sim::default_seed();
             let spinner = ProgressBar::new_spinner();
-            spinner.set_message(format!("{}: sampled-rate checks", case.label));
+            spinner.set_message(format!("{label}: sampled-rate checks"));
             spinner.enable_steady_tick(std::time::Duration::from_millis(200));
             row.simulated_at_rate = Some(stability::check_rate(
                 &mech,
@@ -394,14 +489,27 @@ fn paper(args: &Args, model: Arc<Model>) -> Result<()> {
         rows.push(row);
         results.push((case, mech, result));
     }
-    if !args.no_plots {
+    if !args.no_plots && !paper_figures {
+        // One column per case that stayed stable (a diverged run would flatten the axes).
+        let figure: Vec<(&str, &trocar_experiment::TimeSeries)> = results
+            .iter()
+            .filter(|(_, _, r)| r.summary.stable)
+            .map(|(c, _, r)| (c.label.as_str(), &r.series))
+            .collect();
+        if !figure.is_empty() {
+            let path = args.out.join("results.png");
+            plot::case_figure(&path, &figure, base.settle_time)?;
+            println!("wrote {}", path.display());
+        }
+    }
+    if !args.no_plots && paper_figures {
         let figure: Vec<(&str, &trocar_experiment::TimeSeries)> = results
             .iter()
             .filter(|(c, _, _)| c.key != "relaxed_pe")
-            .map(|(c, _, r)| (c.label, &r.series))
+            .map(|(c, _, r)| (c.label.as_str(), &r.series))
             .collect();
         let path = args.out.join("results.png");
-        plot::case_figure(&path, &figure, cfg.settle_time)?;
+        plot::case_figure(&path, &figure, base.settle_time)?;
         println!("wrote {}", path.display());
         let pe = results.iter().find(|(c, _, _)| c.key == "pe_w20");
         let relaxed = results.iter().find(|(c, _, _)| c.key == "relaxed_pe");
@@ -411,18 +519,18 @@ fn paper(args: &Args, model: Arc<Model>) -> Result<()> {
             let path = args.out.join("relaxed_rcm.png");
             plot::relaxed_figure(
                 &path,
-                case.label,
+                case.label.as_str(),
                 &relaxed.series,
                 hw,
-                pe.map(|(c, _, r)| (c.label, &r.series)),
+                pe.map(|(c, _, r)| (c.label.as_str(), &r.series)),
             )?;
             println!("wrote {}", path.display());
         }
     }
     let comparison = Comparison {
-        duration: cfg.duration,
-        settle_time: cfg.settle_time,
-        plant_substep: cfg.max_substep,
+        duration: base.duration,
+        settle_time: base.settle_time,
+        plant_substep: base.max_substep,
         check_rate_hz: args.check_rate,
         check_duration: args.check_duration,
         cases: rows,
@@ -449,6 +557,57 @@ mod tests {
             "/../models/panda_instrument.urdf"
         );
         Arc::new(Model::from_urdf_file(path).unwrap())
+    }
+
+    #[test]
+    fn case_files_are_validated_with_the_offending_entry_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let ok = write(
+            "ok.toml",
+            "[[case]]\nkey = \"a\"\nlabel = \"A\"\nmechanism = \"prismatic_extension\"\n\
+             gains = \"paper_pe_w20\"\ncontrol = \"1000\"\n",
+        );
+        let f = CaseFile::load(&ok).unwrap();
+        assert_eq!(f.case.len(), 1);
+        assert_eq!(f.case[0].control, "1000");
+        let shipped = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/experiments/sampling.toml"
+        );
+        assert!(CaseFile::load(Path::new(shipped)).unwrap().case.len() >= 4);
+        for (name, text, needle) in [
+            ("empty.toml", "case = []\n", "no [[case]]"),
+            (
+                "dup.toml",
+                "[[case]]\nkey = \"a\"\nlabel = \"A\"\nmechanism = \"m\"\ngains = \"g\"\n\
+                 [[case]]\nkey = \"a\"\nlabel = \"B\"\nmechanism = \"m\"\ngains = \"g\"\n",
+                "appears twice",
+            ),
+            (
+                "rate.toml",
+                "[[case]]\nkey = \"a\"\nlabel = \"A\"\nmechanism = \"m\"\ngains = \"g\"\ncontrol = \"fast\"\n",
+                "case 'a'",
+            ),
+            (
+                "key.toml",
+                "[[case]]\nkey = \"../x\"\nlabel = \"A\"\nmechanism = \"m\"\ngains = \"g\"\n",
+                "names a directory",
+            ),
+            (
+                "field.toml",
+                "[[case]]\nkey = \"a\"\nlabel = \"A\"\nmechanism = \"m\"\ngain = \"g\"\n",
+                "not a valid case file",
+            ),
+        ] {
+            let p = write(name, text);
+            let e = format!("{:#}", CaseFile::load(&p).unwrap_err());
+            assert!(e.contains(needle), "{name}: {e}");
+        }
     }
 
     #[test]

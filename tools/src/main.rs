@@ -51,6 +51,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    trocar_protocol::init_iceoryx2_logging();
     let cli = Cli::parse();
     match cli.command {
         // dispatch: one arm per module

@@ -11,8 +11,21 @@ use anyhow::{Context, Result, bail};
 use trocar_mechanism::{GainSet, Mechanism};
 use trocar_synthesis::{
     Certificate, CheckFailure, DesignPose, GainBound, GammaMode, LinearizedPose, RateSearch,
-    SynthesisSpec, TaskSpec, Weight, certify, design_poses, lowest_stable_rate, synthesize,
+    SamplingDesign, SpringCap, SynthesisResult, SynthesisSpec, TaskSpec, Weight, certify,
+    design_poses, lowest_stable_rate, synthesize,
 };
+
+/// How `--control-rate` enters the synthesis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Sampling {
+    /// Per-spring gain caps from the rate, tightened until the sampled check passes, then
+    /// certified reductions of the dominant gains if the capped LMI is infeasible.
+    Caps,
+    /// Pole-region LMI (every pole right of -alpha, alpha from the rate, halved on failure).
+    PoleRegion,
+    /// No sampling design: solve in continuous time and only certify at the rate.
+    Certify,
+}
 
 /// Options shared by `synthesize` and `gains check`.
 #[derive(Debug, clap::Args)]
@@ -54,6 +67,9 @@ pub struct Args {
     /// Bound on every stiffness and damping (N/m, N·s/m or per radian).
     #[arg(long)]
     max_gain: Option<f64>,
+    /// How --control-rate enters the design.
+    #[arg(long, value_enum, default_value_t = Sampling::Caps)]
+    sampling: Sampling,
     /// Where to write the certified gain set (TOML, the format trocard and experiment load).
     #[arg(long)]
     out: PathBuf,
@@ -140,6 +156,14 @@ pub fn run(args: Args) -> Result<()> {
         },
         gain_bound: args.max_gain.map(|g| GainBound { k_max: g, c_max: g }),
         control_rate_hz: c.control_rate,
+        sampling: match args.sampling {
+            Sampling::Caps => SamplingDesign::GainCaps { retries: 8 },
+            Sampling::PoleRegion => SamplingDesign::PoleRegion {
+                alpha: None,
+                retries: 3,
+            },
+            Sampling::Certify => SamplingDesign::Certify,
+        },
         max_cond_jc: p.task.max_condition,
         ..SynthesisSpec::default()
     };
@@ -163,10 +187,20 @@ pub fn run(args: Args) -> Result<()> {
         p.task.name, c.w1, c.w2, result.gamma, rate_note
     );
     let lowest = lowest_stable_rate(&poses, &result.k, &result.c, &RateSearch::default())?;
-    let mut text = gains.to_toml_string(&p.mech, &description);
+    let mut text = format!(
+        "# Produced by: {}\n# Sampling design: {}\n",
+        command_line(),
+        design_summary(&result, c.control_rate)
+    );
+    text.push_str(&gains.to_toml_string(&p.mech, &description));
     text.push_str(&format!(
-        "\n# certificate: worst gamma margin {:.4e}, lowest stable control rate {}\n",
-        result.certificate.worst_gamma_margin(),
+        "\n# certificate: worst H-infinity norm {:.4} (gamma {:.4}), worst sampled spectral radius {}, lowest stable control rate {} (one sample of delay)\n",
+        worst_norm(&result.certificate),
+        result.gamma,
+        result
+            .certificate
+            .worst_sampled_radius()
+            .map_or("-".into(), |r| format!("{r:.6}")),
         fmt_rate(lowest)
     ));
     std::fs::write(&args.out, text)
@@ -181,6 +215,9 @@ pub fn run(args: Args) -> Result<()> {
             "c": result.c,
             "gamma": result.gamma,
             "alpha": result.alpha,
+            "caps": result.caps,
+            "reductions": result.reductions,
+            "note": result.note,
             "solves": result.solves,
             "solver": result.solver,
             "certificate": result.certificate,
@@ -212,7 +249,18 @@ pub fn run(args: Args) -> Result<()> {
                 ", pole region alpha = {a:.0} 1/s"
             ))
         )?;
-        print_gains(&mut out, &p.mech, &result.k, &result.c)?;
+        writeln!(
+            out,
+            "sampling design: {}",
+            design_summary(&result, c.control_rate)
+        )?;
+        print_gains_capped(
+            &mut out,
+            &p.mech,
+            &result.k,
+            &result.c,
+            result.caps.as_deref(),
+        )?;
         print_certificate(&mut out, &result.certificate)?;
         writeln!(out, "lowest stable control rate: {}", fmt_rate(lowest))?;
         writeln!(out, "wrote {}", args.out.display())?;
@@ -271,6 +319,48 @@ pub fn check(args: CheckArgs) -> Result<()> {
     Ok(())
 }
 
+/// The command line as typed (program name shortened to `trocarctl`), for file headers.
+fn command_line() -> String {
+    let mut parts = vec!["trocarctl".to_string()];
+    for a in std::env::args().skip(1) {
+        if a.is_empty() || a.contains(|ch: char| ch.is_whitespace() || "'\"$\\".contains(ch)) {
+            parts.push(format!("'{}'", a.replace('\'', "'\\''")));
+        } else {
+            parts.push(a);
+        }
+    }
+    parts.join(" ")
+}
+
+/// One line on how the gains were obtained.
+fn design_summary(r: &SynthesisResult, rate: Option<f64>) -> String {
+    let Some(rate) = rate else {
+        return "none (continuous time)".into();
+    };
+    let how = if r.reductions > 0 {
+        format!(
+            "least-gain LMI point, then {} certified reductions of the gains driving the sampled modes ({})",
+            r.reductions,
+            r.note.as_deref().unwrap_or("")
+        )
+    } else if r.caps.is_some() {
+        "least-gain LMI under per-spring gain caps".into()
+    } else if let Some(a) = r.alpha {
+        format!("pole-region LMI, alpha = {a:.0} 1/s")
+    } else {
+        "least-gain LMI point, stable at the rate without caps".into()
+    };
+    format!(
+        "{how}; {} LMI solve(s); certified at {rate} Hz with one sample of delay",
+        r.solves
+    )
+}
+
+/// Largest certified H-infinity norm over the poses.
+fn worst_norm(cert: &Certificate) -> f64 {
+    cert.poses.iter().map(|p| p.hinf_norm).fold(0.0, f64::max)
+}
+
 fn fmt_rate(r: Option<f64>) -> String {
     match r {
         Some(hz) => format!("{hz:.0} Hz"),
@@ -279,16 +369,40 @@ fn fmt_rate(r: Option<f64>) -> String {
 }
 
 fn print_gains(out: &mut impl Write, mech: &Mechanism, k: &[f64], c: &[f64]) -> Result<()> {
+    print_gains_capped(out, mech, k, c, None)
+}
+
+/// The layout of the paper's Tables 1-2 (one row per spring-damper `z_c`: k, c), plus the
+/// per-spring caps of a sampling design if any.
+fn print_gains_capped(
+    out: &mut impl Write,
+    mech: &Mechanism,
+    k: &[f64],
+    c: &[f64],
+    caps: Option<&[SpringCap]>,
+) -> Result<()> {
+    let cap_cols = if caps.is_some() {
+        format!(" {:>12} {:>12}", "k cap", "c cap")
+    } else {
+        String::new()
+    };
     writeln!(
         out,
-        "{:>3}  {:<14} {:>12} {:>12}  units",
-        "#", "spring", "k", "c"
+        "{:>3}  {:<14} {:>12} {:>12}{cap_cols}  units",
+        "z_c", "spring", "k", "c"
     )?;
+    let fmt_cap = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
     for i in 0..k.len() {
         let (_, ku, cu) = mech.coordinate_unit(i).units();
+        let cap = caps
+            .map(|cs| {
+                let cp = cs.get(i).copied().unwrap_or_default();
+                format!(" {:>12} {:>12}", fmt_cap(cp.k_max), fmt_cap(cp.c_max))
+            })
+            .unwrap_or_default();
         writeln!(
             out,
-            "{:>3}  {:<14} {:>12.4} {:>12.4}  {ku}, {cu}",
+            "{:>3}  {:<14} {:>12.4} {:>12.4}{cap}  {ku}, {cu}",
             i + 1,
             mech.spring_name(i),
             k[i],
@@ -316,6 +430,16 @@ fn print_certificate(out: &mut impl Write, cert: &Certificate) -> Result<()> {
             p.sampled_radius.map_or("-".into(), |r| format!("{r:.4}"))
         )?;
     }
+    writeln!(
+        out,
+        "worst H-infinity norm {:.4} (gamma {}){}",
+        worst_norm(cert),
+        cert.spec.gamma,
+        cert.worst_sampled_radius()
+            .map_or(String::new(), |r| format!(
+                ", worst sampled spectral radius {r:.6}"
+            ))
+    )?;
     if cert.is_ok() {
         writeln!(out, "certificate: all checks passed")?;
     } else {

@@ -98,16 +98,16 @@ pub struct Args {
     #[arg(long)]
     pub daemon_bin: Option<PathBuf>,
     /// Plant configuration (URDF, initial pose).
-    #[arg(long, default_value = "config/sim.toml")]
+    #[arg(long, default_value = "deploy/sim.toml")]
     pub sim_config: PathBuf,
     /// Daemon configuration; the bench writes a copy per run with the prefix, rate, wait
     /// strategy and RT settings replaced.
     #[arg(long, default_value = "config/trocard.toml")]
     pub daemon_config: PathBuf,
-    /// Mechanism preset for the daemon (replaces the config's).
+    /// Mechanism for the daemon, preset name or file (replaces the config's; without --gains its default gain set).
     #[arg(long)]
     pub mechanism: Option<String>,
-    /// Gain preset for the daemon (replaces the config's).
+    /// Gain set for the daemon, preset name or file (replaces the config's).
     #[arg(long)]
     pub gains: Option<String>,
     /// Skip the echo baseline.
@@ -201,13 +201,28 @@ fn daemon_config(
             resolve(v);
         }
     }
+    // A name is a preset, an existing path a file (made absolute: the config is written
+    // elsewhere). A new mechanism without --gains runs with its default gain set.
+    let preset_or_file = |ctl: &mut toml::Table, spec: &str, preset: &str, file: &str| {
+        ctl.remove(preset);
+        ctl.remove(file);
+        let path = Path::new(spec);
+        if path.is_file() {
+            let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+            ctl.insert(file.into(), abs.display().to_string().into());
+        } else {
+            ctl.insert(preset.into(), spec.into());
+        }
+    };
     if let Some(m) = &args.mechanism {
-        ctl.remove("mechanism_file");
-        ctl.insert("mechanism".into(), m.clone().into());
+        preset_or_file(&mut ctl, m, "mechanism", "mechanism_file");
+        if args.gains.is_none() {
+            ctl.remove("gains");
+            ctl.remove("gains_file");
+        }
     }
     if let Some(g) = &args.gains {
-        ctl.remove("gains_file");
-        ctl.insert("gains".into(), g.clone().into());
+        preset_or_file(&mut ctl, g, "gains", "gains_file");
     }
     t.insert("controller".into(), ctl.into());
     let mut timing = section(&mut t, "timing")?;
@@ -369,7 +384,17 @@ fn spawned_run(
     if let Some(code) = procs::stop(&mut controller, Duration::from_secs(5))
         && code != 0
     {
-        notes.push(format!("{kind} exited with code {code}"));
+        // Say why: the controller's last words (e.g. a gain set refused at this rate).
+        let why = std::fs::read_to_string(&ready_log)
+            .ok()
+            .and_then(|t| {
+                t.lines()
+                    .rev()
+                    .find(|l| l.contains("refused") || l.contains("error"))
+                    .map(str::to_string)
+            })
+            .map_or(String::new(), |l| format!(": {l}"));
+        notes.push(format!("{kind} exited with code {code}{why}"));
     }
     let echo = if kind == "baseline" {
         std::fs::read_to_string(&echo_report)
@@ -472,7 +497,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(rate.is_finite() && rate > 0.0 && rate <= 20_000.0) {
         bail!("--rate {rate}: must be in (0, 20000] Hz");
     }
-    // The observer must drain the 16-deep torque queue well within 16 periods.
+    // The observer drains the torque queue (4096 deep) every poll.
     let poll = Duration::from_secs_f64((4.0 / rate).min(1e-3));
     if args.attach {
         let (f, r) = attached_run(&args, window, poll)?;

@@ -73,7 +73,11 @@ struct Report {
     safety_limited_ticks: u64,
     non_finite_ticks: u64,
     overrun_ticks: u64,
+    /// First controller activations (an event with `old_id` 0), not swaps.
+    activations: u64,
+    /// Mechanism swaps (each comes with its gain set).
     mechanism_swaps: u64,
+    /// Gain-set swaps on the running mechanism (not counting those of a mechanism swap).
     gain_swaps: u64,
     rejections: u64,
     rejection_messages: Vec<String>,
@@ -160,6 +164,7 @@ pub fn run(a: WatchArgs) -> anyhow::Result<()> {
     };
     let mut names: BTreeMap<u64, (String, String)> = BTreeMap::new();
     let mut layouts: BTreeMap<String, Option<RcmLayout>> = BTreeMap::new();
+    let mut last_mechanism_swap_step: Option<u64> = None;
     let mut report = Report {
         protocol_version: PROTOCOL_VERSION,
         ..Report::default()
@@ -192,7 +197,15 @@ pub fn run(a: WatchArgs) -> anyhow::Result<()> {
                         .rejection_messages
                         .push(e.message().unwrap_or("").to_string());
                 }
-                Ok(EventKind::MechanismSwap) => report.mechanism_swaps += 1,
+                // The daemon reports a mechanism swap as a mechanism event followed by the
+                // gain event of the same step; the first activation has old id 0.
+                Ok(EventKind::MechanismSwap) if e.old_id == 0 => report.activations += 1,
+                Ok(EventKind::MechanismSwap) => {
+                    report.mechanism_swaps += 1;
+                    last_mechanism_swap_step = Some(e.plant_seq);
+                }
+                Ok(EventKind::GainSwap)
+                    if e.old_id == 0 || last_mechanism_swap_step == Some(e.plant_seq) => {}
                 Ok(EventKind::GainSwap) => report.gain_swaps += 1,
                 Ok(_) => {}
                 Err(trocar_protocol::ProtocolError::Version { got, .. }) => {
@@ -360,8 +373,8 @@ fn print_report(r: &Report) {
         }
     }
     println!(
-        "swaps applied (events): {} mechanism, {} gain set; rejections: {}",
-        r.mechanism_swaps, r.gain_swaps, r.rejections
+        "swaps applied (events): {} mechanism, {} gain set (after {} activation); rejections: {}",
+        r.mechanism_swaps, r.gain_swaps, r.activations, r.rejections
     );
     for m in &r.rejection_messages {
         println!("  rejected: {m}");

@@ -227,7 +227,8 @@ pub struct TimingSection {
     pub wait: WaitStrategy,
     /// No new sample for this long: safe hold (plant lost), ms.
     pub stale_after_ms: f64,
-    /// A sample older than this when read (by `CLOCK_MONOTONIC`) is stale, ms.
+    /// A sample older than this when read, or stamped this far ahead (by
+    /// `CLOCK_MONOTONIC`), is stale, ms.
     pub max_state_age_ms: f64,
     /// Fresh, in-order samples needed to leave safe hold.
     pub recover_after: u32,

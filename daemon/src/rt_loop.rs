@@ -23,6 +23,11 @@ use crate::ports::{PortsError, RtPorts};
 use crate::shared::RtShared;
 use crate::step::ControlStep;
 
+/// Silence after a lockstep sample before the daemon calls the plant gone (safe hold), ns.
+/// A lockstep plant is the clock and may pause (a loaded machine, a debugger); shorter
+/// silences only apply commands.
+pub const LOCKSTEP_STALE_AFTER_NS: u64 = 1_000_000_000;
+
 /// Longest single blocking wait, so the loop notices a hard stop.
 const WAIT_SLICE_NS: u64 = 10_000_000;
 
@@ -86,6 +91,8 @@ pub struct RtLoop {
     tel: Telemetry,
     last_sample_ns: u64,
     last_activity_ns: u64,
+    /// When the last sample arrived, ns (`CLOCK_MONOTONIC`).
+    last_rx_ns: u64,
     lockstep: bool,
     summary: LoopSummary,
 }
@@ -108,6 +115,7 @@ impl RtLoop {
             tel: Telemetry::zeroed(),
             last_sample_ns: 0,
             last_activity_ns: monotonic_ns(),
+            last_rx_ns: monotonic_ns(),
             lockstep: true,
             summary: LoopSummary::default(),
         }
@@ -162,6 +170,7 @@ impl RtLoop {
             if self.wait(hard_stop)? {
                 let now = monotonic_ns();
                 self.last_activity_ns = now;
+                self.last_rx_ns = now;
                 self.last_sample_ns = self.state.t_ns;
                 self.lockstep = self.state.has(JointState::FLAG_LOCKSTEP);
                 if self
@@ -197,9 +206,12 @@ impl RtLoop {
                         .store(self.tel.status_flags, Ordering::Relaxed);
                 }
             } else if !hard_stop.load(Ordering::Relaxed) {
-                self.last_activity_ns = monotonic_ns();
+                let now = monotonic_ns();
+                self.last_activity_ns = now;
                 self.summary.timeouts += 1;
-                self.step.on_timeout();
+                let plant_gone = !self.lockstep
+                    || now.saturating_sub(self.last_rx_ns) >= LOCKSTEP_STALE_AFTER_NS;
+                self.step.on_silence(plant_gone);
                 // No plant: let a restarted one re-use the services of a dead one.
                 self.ports.cleanup_dead_nodes();
             }

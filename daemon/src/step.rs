@@ -5,7 +5,8 @@
 //!
 //! Per tick:
 //! 1. judge the sample: finite, plant not faulted, period equal to the configured rate,
-//!    `seq` and `t_ns` increasing, not older than `max_state_age`, gap not too large;
+//!    `seq` and `t_ns` increasing, stamped within `max_state_age` of now (neither older
+//!    nor ahead), gap not too large;
 //! 2. apply commands from the non-RT thread (arm, disarm, clear fault, stop, reference);
 //! 3. move the lifecycle (see [`crate::lifecycle`]); entering `running` re-initialises the
 //!    controller from the robot state (springs relaxed, reference re-based at the tip) and
@@ -527,7 +528,15 @@ impl ControlStep {
                 return (HoldReason::SeqGap, skipped, false);
             }
         }
-        if now_ns > state.t_ns && now_ns - state.t_ns > self.cfg.max_state_age_ns {
+        // Every stamp is CLOCK_MONOTONIC of this host: a sample stamped ahead of the
+        // daemon's clock by more than the age limit comes from another clock (or a jump)
+        // and is judged stale like an old one. A lockstep plant waits for this very
+        // answer, so a lockstep sample cannot be late: only its stamp is checked (a late
+        // wake-up of the daemon must not change a deterministic run).
+        let too_old = now_ns.saturating_sub(state.t_ns) > self.cfg.max_state_age_ns
+            && !state.has(JointState::FLAG_LOCKSTEP);
+        let ahead = state.t_ns.saturating_sub(now_ns) > self.cfg.max_state_age_ns;
+        if too_old || ahead {
             return (HoldReason::StaleSample, skipped, false);
         }
         (HoldReason::None, skipped, false)
@@ -1000,8 +1009,21 @@ impl ControlStep {
     /// No sample arrived within the stale timeout: hold (nothing can be answered), count a
     /// miss, apply commands and swaps that need no tick.
     pub fn on_timeout(&mut self) {
+        self.on_silence(true);
+    }
+
+    /// No sample within the stale timeout. `plant_gone`: false for a lockstep plant that
+    /// has been silent for less than [`crate::rt_loop::LOCKSTEP_STALE_AFTER_NS`] (it is
+    /// the clock and waits for nobody: a pause is not a fault), so a running controller
+    /// stays running and only commands are applied; true: as [`Self::on_timeout`].
+    pub fn on_silence(&mut self, plant_gone: bool) {
         let seq = self.last.map_or(0, |l| l.seq);
         self.apply_commands(seq);
+        if !plant_gone && self.lifecycle == Lifecycle::Running {
+            self.retire_previous();
+            self.publish_shared();
+            return;
+        }
         // A miss is a tick the running loop should have made; waiting for a plant that has
         // not started (or has gone) is not one.
         if self.lifecycle == Lifecycle::Running {

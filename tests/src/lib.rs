@@ -569,3 +569,65 @@ pub fn ctl_draining(
         std::fs::read_to_string(&err_path).unwrap_or_default(),
     ))
 }
+
+/// Every `JointState` the plant publishes, seen from the test process (a subscriber of
+/// the plant's `joint_state` service with the protocol's QoS): call
+/// [`JointStateLog::drain`] often (the queue holds `qos::JOINT_STATE_MAX_BUFFER` samples).
+#[derive(Debug)]
+pub struct JointStateLog {
+    sub: iceoryx2::port::subscriber::Subscriber<
+        iceoryx2::prelude::ipc::Service,
+        trocar_protocol::JointState,
+        (),
+    >,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    /// Every sample received, in order.
+    pub samples: Vec<trocar_protocol::JointState>,
+}
+
+impl JointStateLog {
+    /// Subscribes to `<rig.prefix>/joint_state` from a node of its own.
+    pub fn new(rig: &Rig) -> anyhow::Result<Self> {
+        use iceoryx2::prelude::*;
+        use trocar_protocol::{JointState, ServiceNames, qos};
+        let names = ServiceNames::new(&rig.prefix)?;
+        let node_name = NodeName::new(&format!("e2e-{}-joint-states", std::process::id()))
+            .map_err(|e| anyhow::anyhow!("node name: {e}"))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("create node: {e}"))?;
+        let service = node
+            .service_builder(names.joint_state())
+            .publish_subscribe::<JointState>()
+            .history_size(qos::JOINT_STATE_HISTORY)
+            .subscriber_max_buffer_size(qos::JOINT_STATE_MAX_BUFFER)
+            .enable_safe_overflow(qos::SAFE_OVERFLOW)
+            .max_publishers(qos::JOINT_STATE_MAX_PUBLISHERS)
+            .max_subscribers(qos::JOINT_STATE_MAX_SUBSCRIBERS)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create()
+            .map_err(|e| anyhow::anyhow!("open {:?}: {e}", names.joint_state().as_str()))?;
+        let sub = service
+            .subscriber_builder()
+            .buffer_size(qos::JOINT_STATE_MAX_BUFFER)
+            .create()
+            .map_err(|e| anyhow::anyhow!("subscribe to {:?}: {e}", names.joint_state().as_str()))?;
+        Ok(Self {
+            sub,
+            _node: node,
+            samples: Vec::new(),
+        })
+    }
+
+    /// Takes every queued sample; returns how many.
+    pub fn drain(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
+        while let Some(s) = self.sub.receive()? {
+            self.samples.push(*s);
+            n += 1;
+        }
+        Ok(n)
+    }
+}

@@ -2,7 +2,8 @@
 //! (stale, duplicated, reordered, dropped, non-finite, outside the joint limits) come from
 //! a scripted plant in the test process (lockstep); request faults (bad gain sets and
 //! mechanism files, overlapping swaps, a burst of requests) and a crashed run go through
-//! the real `trocar-sim`. Every test checks, independently of the daemon, that each
+//! the real `trocar-sim`. Timing faults: a controller overrun (`trocard` stopped with
+//! `SIGSTOP` against a realtime `trocar-sim`) and jumps of the sample stamps (scripted). Every test checks, independently of the daemon, that each
 //! published torque is finite, within the URDF effort limits, and that its controller
 //! part moved by at most the rate limit per tick, and that the daemon is still running
 //! (or in its documented safe state).
@@ -12,7 +13,9 @@ use std::time::Duration;
 
 use trocar_e2e::scripted::{SafetyCheck, ScriptedPlant};
 use trocar_e2e::{Proc, Rig, SimOpts, TelemetryLog, serial, workspace};
-use trocar_protocol::{CommandKind, CommandRequest, LifecycleState, Telemetry, monotonic_ns};
+use trocar_protocol::{
+    CommandKind, CommandRequest, JointState, LifecycleState, Telemetry, monotonic_ns,
+};
 
 const RATE: f64 = 1000.0;
 /// `limits.rate_limit` default, N·m/s.
@@ -125,9 +128,17 @@ fn stale_sample_holds_then_recovers() {
     let _g = serial();
     let mut s = Scripted::start("fi_stale");
     let seq = s.plant.seq;
+    // In order (stamped just after the previous sample) but 100 ms old when it arrives,
+    // from a realtime plant (no FLAG_LOCKSTEP: a lockstep plant waits for the answer, so
+    // its samples are never judged late; see `late_lockstep_sample_is_controlled_normally`).
+    let stamp = monotonic_ns();
+    std::thread::sleep(Duration::from_millis(100));
     let a = s
         .plant
-        .step_edited(T, |x| x.t_ns = monotonic_ns() - 100_000_000)
+        .step_edited(T, |x| {
+            x.t_ns = stamp;
+            x.flags &= !JointState::FLAG_LOCKSTEP;
+        })
         .unwrap();
     assert!(a.is_some(), "a stale sample must still be answered");
     let t = s.answer_tel(seq);
@@ -135,6 +146,25 @@ fn stale_sample_holds_then_recovers() {
     assert_eq!(t.lifecycle, INACTIVE, "stale sample did not hold");
     let steps = s.recovers();
     assert!(steps >= 10, "resumed after {steps} fresh samples");
+    s.finish();
+}
+
+#[test]
+fn late_lockstep_sample_is_controlled_normally() {
+    let _g = serial();
+    let mut s = Scripted::start("fi_late_lockstep");
+    let seq = s.plant.seq;
+    // The lockstep plant pauses 300 ms (shorter than the 1 s after which a silent lockstep
+    // plant counts as gone) and its next sample, stamped before the pause, reaches the
+    // daemon 300 ms old: a paused plant or a daemon that wakes late must not change a
+    // deterministic run.
+    let stamp = monotonic_ns();
+    std::thread::sleep(Duration::from_millis(300));
+    let a = s.plant.step_edited(T, |x| x.t_ns = stamp).unwrap();
+    assert!(a.is_some(), "the late lockstep sample was not answered");
+    let t = s.answer_tel(seq);
+    assert!(!t.has(Telemetry::FLAG_STALE_STATE), "judged stale");
+    assert_eq!(t.lifecycle, ACTIVE, "the pause made the daemon hold");
     s.finish();
 }
 
@@ -793,4 +823,304 @@ fn leftovers_of_a_killed_run_do_not_block_a_restart() {
         "{}",
         daemon.log_text()
     );
+}
+
+// ---------------------------------------------------------------------------------------
+// Timing faults.
+
+/// Sends `sig` to `pid` (our own child).
+fn kill(pid: i32, sig: i32) {
+    // SAFETY: plain kill(2) on a child of this process.
+    unsafe {
+        libc::kill(pid, sig);
+    }
+}
+
+/// Drains joint states, telemetry and events for `d`; returns the events seen.
+fn collect_for(
+    d: Duration,
+    states: &mut trocar_e2e::JointStateLog,
+    log: &mut TelemetryLog,
+    events: &iceoryx2::port::subscriber::Subscriber<
+        iceoryx2::prelude::ipc::Service,
+        trocar_protocol::Event,
+        (),
+    >,
+) -> Vec<trocar_protocol::EventKind> {
+    let end = std::time::Instant::now() + d;
+    let mut seen = Vec::new();
+    while std::time::Instant::now() < end {
+        states.drain().unwrap();
+        log.drain().unwrap();
+        while let Some(e) = events.receive().unwrap() {
+            if let Ok(k) = e.kind() {
+                seen.push(k);
+            }
+        }
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    seen
+}
+
+#[test]
+fn controller_overrun_reuses_the_last_torque_then_faults_and_recovers() {
+    use trocar_protocol::{EventKind, JointState};
+    let _g = serial();
+    let rig = Rig::new("fi_overrun").unwrap();
+    let cfg = rig.daemon_config("trocard.toml", RATE, JOINT_HOLD).unwrap();
+    let events = rig.client.events_subscriber().unwrap();
+    let mut states = trocar_e2e::JointStateLog::new(&rig).unwrap();
+    // A steady 10 N push on the tip keeps the controller torque away from the hold
+    // torque, so the switches to and from hold are rate limited for real.
+    let push = rig.path("push.toml");
+    std::fs::write(
+        &push,
+        "[[disturbance]]\nframe = \"instrument_tip\"\nstart = 0.0\nduration = 1e4\nforce = [10.0, 0.0, -5.0]\n",
+    )
+    .unwrap();
+    // Realtime plant with its default miss threshold (20 consecutive misses).
+    let opts = SimOpts {
+        mode: "realtime",
+        rate_hz: RATE,
+        duration_s: None,
+        extra: vec![format!("--disturbances={}", push.display())],
+    };
+    let mut sim = rig.start_sim(&opts, "sim.log").unwrap();
+    let mut daemon = rig.start_daemon(&cfg, "trocard.log").unwrap();
+    let mut log = TelemetryLog::new(&rig).unwrap();
+    let end = std::time::Instant::now() + Duration::from_secs(60);
+    while !log
+        .samples
+        .iter()
+        .any(|t| t.lifecycle == ACTIVE && t.plant_seq > 1000)
+    {
+        assert!(
+            std::time::Instant::now() < end,
+            "never running: {}",
+            daemon.log_text()
+        );
+        collect_for(Duration::from_millis(20), &mut states, &mut log, &events);
+    }
+    collect_for(Duration::from_millis(300), &mut states, &mut log, &events);
+
+    // Short stall (8 ms, below the 20-period threshold): misses, no fault. The stall as
+    // the scheduler made it is measured; an attempt stretched past 15 ms by the load is
+    // not judged and repeated (after the plant recovered).
+    let mut judged = false;
+    for attempt in 0..5 {
+        let from = states.samples.len();
+        let misses_before = log.samples.last().unwrap().misses;
+        let t0 = std::time::Instant::now();
+        kill(daemon.pid(), libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(8));
+        kill(daemon.pid(), libc::SIGCONT);
+        let stalled = t0.elapsed();
+        let seen = collect_for(Duration::from_millis(300), &mut states, &mut log, &events);
+        let window = &states.samples[from..];
+        let missed = window
+            .iter()
+            .filter(|s| s.flags & JointState::FLAG_MISSED != 0)
+            .count();
+        let faulted = window.iter().any(|s| s.flags & JointState::FLAG_FAULT != 0);
+        eprintln!(
+            "short stall {attempt}: {stalled:?}, {missed} missed of {} states, fault {faulted}, events {seen:?}",
+            window.len()
+        );
+        if stalled > Duration::from_millis(15) {
+            collect_for(Duration::from_millis(500), &mut states, &mut log, &events);
+            continue;
+        }
+        assert!(missed >= 3, "{missed} missed samples for an 8 ms stall");
+        assert!(!faulted, "the plant faulted after a {stalled:?} stall");
+        assert!(!seen.contains(&EventKind::Fault), "{seen:?}");
+        // The plant reused the last torque: the applied torque of a missed step equals
+        // the one of the step before it.
+        for w in window.windows(2) {
+            if w[1].flags & JointState::FLAG_MISSED != 0 && w[1].seq == w[0].seq + 1 {
+                let (a, b) = (w[0].tau_measured, w[1].tau_measured);
+                for j in 0..7 {
+                    assert!(
+                        (a[j] - b[j]).abs() < 1e-9,
+                        "seq {}: joint {j} applied {} after {}",
+                        w[1].seq,
+                        b[j],
+                        a[j]
+                    );
+                }
+            }
+        }
+        let last = log.samples.last().unwrap();
+        assert_eq!(last.lifecycle, ACTIVE, "the loop did not go on");
+        // The daemon counts the skipped samples as its own misses.
+        assert!(
+            last.misses >= misses_before + 3,
+            "daemon misses {} -> {}",
+            misses_before,
+            last.misses
+        );
+        judged = true;
+        break;
+    }
+    assert!(
+        judged,
+        "every short stall was stretched past 15 ms by the load"
+    );
+
+    // Long stall (200 ms): the plant faults after 20 consecutive misses (brake), and the
+    // resumed daemon recovers it.
+    let from = states.samples.len();
+    let tel_from = log.samples.len();
+    kill(daemon.pid(), libc::SIGSTOP);
+    let mut seen = collect_for(Duration::from_millis(200), &mut states, &mut log, &events);
+    kill(daemon.pid(), libc::SIGCONT);
+    let end = std::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        seen.extend(collect_for(
+            Duration::from_millis(50),
+            &mut states,
+            &mut log,
+            &events,
+        ));
+        let back = log.samples[tel_from..]
+            .iter()
+            .any(|t| t.lifecycle == ACTIVE && !t.has(Telemetry::FLAG_PLANT_FAULT));
+        if seen.contains(&EventKind::FaultCleared) && back {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < end,
+            "no recovery: events {seen:?}; daemon log:\n{}",
+            daemon.log_text()
+        );
+    }
+    seen.extend(collect_for(
+        Duration::from_millis(500),
+        &mut states,
+        &mut log,
+        &events,
+    ));
+    eprintln!("long stall: events {seen:?}");
+    let window = &states.samples[from..];
+    let first_fault = window
+        .iter()
+        .position(|s| s.flags & JointState::FLAG_FAULT != 0)
+        .expect("the plant never faulted during a 200 ms stall");
+    let run = window[..first_fault]
+        .iter()
+        .rev()
+        .take_while(|s| s.flags & JointState::FLAG_MISSED != 0)
+        .count();
+    // 20 misses in a row; the state that reports the fault may carry the 20th.
+    assert!(
+        (19..=21).contains(&run),
+        "{run} missed states before the fault"
+    );
+    let fault_at = seen.iter().position(|k| *k == EventKind::Fault).unwrap();
+    let cleared_at = seen
+        .iter()
+        .position(|k| *k == EventKind::FaultCleared)
+        .unwrap();
+    assert!(fault_at < cleared_at, "{seen:?}");
+    // Back to normal answers: the last 100 states neither faulted nor missed more than a
+    // few (load).
+    let tail = &states.samples[states.samples.len() - 100..];
+    assert!(tail.iter().all(|s| s.flags & JointState::FLAG_FAULT == 0));
+    let late = tail
+        .iter()
+        .filter(|s| s.flags & JointState::FLAG_MISSED != 0)
+        .count();
+    assert!(late < 20, "{late} of the last 100 states missed");
+    assert_eq!(log.samples.last().unwrap().lifecycle, ACTIVE);
+
+    // Torque bounded and rate limited throughout (as published, and as applied).
+    let mut check = SafetyCheck::new(RATE_LIMIT, RATE).unwrap();
+    let r = check.check(&log.samples).unwrap();
+    eprintln!("safety: {r:?}");
+    assert!(r.pairs > 1000, "{r:?}");
+    let model =
+        trocar_dynamics::Model::from_urdf_file(workspace().join("models/panda_instrument.urdf"))
+            .unwrap();
+    let effort: Vec<f64> = model.effort_limits().iter().copied().collect();
+    for s in &states.samples {
+        for (j, e) in effort.iter().enumerate() {
+            let x = s.tau_measured[j];
+            assert!(x.is_finite() && x.abs() <= e + 1e-9, "seq {}: {x}", s.seq);
+        }
+    }
+
+    // Plant first (its summary), then the daemon.
+    sim.signal(libc::SIGTERM);
+    log.drain_while_running(&mut sim, Duration::from_secs(20))
+        .unwrap();
+    let s = rig.sim_summary("sim.log").unwrap();
+    eprintln!("plant summary: {s}");
+    assert!(s["misses"].as_u64().unwrap() >= 3 + 20, "{s}");
+    assert!(s["faults"].as_u64().unwrap() >= 1, "{s}");
+    assert_eq!(s["recoveries"].as_u64(), s["faults"].as_u64(), "{s}");
+    assert!(daemon.running(), "{}", daemon.log_text());
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(
+        daemon.wait_exit(Duration::from_secs(20)).unwrap(),
+        Some(0),
+        "{}",
+        daemon.log_text()
+    );
+}
+
+#[test]
+fn clock_jump_in_sample_stamps_holds_then_recovers() {
+    let _g = serial();
+    let mut s = Scripted::start("fi_clock_jump");
+    const HOUR_NS: u64 = 3_600_000_000_000;
+    // Joint 1 measured 0.1 rad off: its spring builds up 30 N·m (rate limited), so the
+    // controller torque is far from the hold torque when the stamps jump.
+    let off = |x: &mut trocar_protocol::JointState| x.q[0] += 0.1;
+    for _ in 0..60 {
+        s.plant.step_edited(T, off).unwrap().unwrap();
+    }
+    // Forward: five samples stamped one hour ahead (a wall-clock stamp that jumped).
+    for i in 0..5 {
+        let seq = s.plant.seq;
+        let a = s
+            .plant
+            .step_edited(T, |x| {
+                off(x);
+                x.t_ns = monotonic_ns() + HOUR_NS;
+            })
+            .unwrap();
+        assert!(a.is_some(), "future sample {i} not answered");
+        let t = s.answer_tel(seq);
+        assert!(t.has(Telemetry::FLAG_STALE_STATE), "future sample {i}");
+        assert_eq!(t.lifecycle, INACTIVE, "future sample {i} did not hold");
+    }
+    // Back on the monotonic clock: older than the last stamp (out of order) once, then
+    // fresh again.
+    let seq = s.plant.seq;
+    s.plant.step_edited(T, off).unwrap().unwrap();
+    let t = s.answer_tel(seq);
+    assert!(t.has(Telemetry::FLAG_STALE_STATE));
+    assert_eq!(t.lifecycle, INACTIVE);
+    let steps = s.recovers();
+    assert!(steps >= 10, "resumed after {steps} samples");
+    s.plant.run(250).unwrap();
+    for _ in 0..60 {
+        s.plant.step_edited(T, off).unwrap().unwrap();
+    }
+    // Backward: one sample stamped one hour behind.
+    let seq = s.plant.seq;
+    let a = s
+        .plant
+        .step_edited(T, |x| {
+            off(x);
+            x.t_ns = monotonic_ns().saturating_sub(HOUR_NS);
+        })
+        .unwrap();
+    assert!(a.is_some(), "past sample not answered");
+    let t = s.answer_tel(seq);
+    assert!(t.has(Telemetry::FLAG_STALE_STATE));
+    assert_eq!(t.lifecycle, INACTIVE);
+    let steps = s.recovers();
+    assert!(steps >= 10, "resumed after {steps} samples");
+    // finish(): every torque within the effort limits and the rate limit, exit 0.
+    s.finish();
 }

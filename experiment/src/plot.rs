@@ -49,7 +49,8 @@ pub fn load_font(path: &Path) -> Result<(), ExperimentError> {
     Ok(())
 }
 
-const PALETTE: [RGBColor; 10] = [
+/// Line colours, in order (the matplotlib "tab10" cycle); shared with `trocarctl plot`.
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -62,7 +63,8 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
-const FONT: &str = "sans-serif";
+/// Family name the font of [`load_font`] is registered under.
+pub const FONT: &str = "sans-serif";
 
 /// One polyline of a panel.
 struct Line {
@@ -293,7 +295,13 @@ fn case_panels(title: &str, s: &TimeSeries) -> [Panel; 4] {
         x_desc: "t [s]".into(),
         y_desc: "torque [N m]".into(),
         lines: (0..s.joint_names.len())
-            .map(|j| Line::new(format!("J{}", j + 1), col(s, |r| r.tau[j]), PALETTE[j % 10]))
+            .map(|j| {
+                Line::new(
+                    format!("J{}", j + 1),
+                    col(s, |r| r.tau[j]),
+                    PALETTE[j % PALETTE.len()],
+                )
+            })
             .collect(),
         x_range: None,
         y_range: None,

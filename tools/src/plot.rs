@@ -28,17 +28,7 @@ pub struct Args {
     pub font: PathBuf,
 }
 
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
-const FONT: &str = "sans-serif";
+use trocar_experiment::plot::{FONT, PALETTE};
 /// Most points drawn per line: longer series are reduced to per-bucket min and max, so
 /// spikes survive.
 const MAX_POINTS: usize = 6000;

@@ -25,16 +25,16 @@ fn json(text: &str) -> serde_json::Value {
 fn watch_runs_outside_the_repository_and_counts_misses_of_its_window() {
     let _g = serial();
     let rig = Rig::new("edge_watch").unwrap();
-    let cfg = rig.daemon_config("trocard.toml", 8000.0, "").unwrap();
+    let cfg = rig.daemon_config("trocard.toml", 1000.0, "").unwrap();
     let mut daemon = rig.start_daemon(&cfg, "trocard.log").unwrap();
     // A plant that dies while the controller runs: the daemon counts a miss.
     let opts = SimOpts {
         duration_s: None,
-        ..SimOpts::lockstep(8000.0, 1.0)
+        ..SimOpts::lockstep(1000.0, 1.0)
     };
     let mut sim = rig.start_sim(&opts, "sim1.log").unwrap();
     rig.wait_status(LONG, "running", |s| {
-        s.lifecycle == Lifecycle::Running.as_u8() && s.plant_seq > 4000
+        s.lifecycle == Lifecycle::Running.as_u8() && s.plant_seq > 500
     })
     .unwrap();
     sim.kill9();
@@ -53,7 +53,7 @@ fn watch_runs_outside_the_repository_and_counts_misses_of_its_window() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let mut sim2 = rig
-        .start_sim(&SimOpts::lockstep(8000.0, 1.5), "sim2.log")
+        .start_sim(&SimOpts::lockstep(1000.0, 1.5), "sim2.log")
         .unwrap();
     assert_eq!(
         sim2.wait_exit(LONG).unwrap(),

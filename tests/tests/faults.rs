@@ -18,17 +18,17 @@ const JOINT_HOLD: &str = "[controller]\nmechanism = \"joint_hold\"\n";
 fn killed_plant_daemon_holds_then_resumes_with_a_new_plant() {
     let _g = serial();
     let rig = Rig::new("plant_kill").unwrap();
-    let cfg = rig.daemon_config("trocard.toml", 8000.0, "").unwrap();
+    let cfg = rig.daemon_config("trocard.toml", 1000.0, "").unwrap();
     let mut daemon = rig.start_daemon(&cfg, "trocard.log").unwrap();
     let mut log = TelemetryLog::new(&rig).unwrap();
     let opts = SimOpts {
         duration_s: None,
-        ..SimOpts::lockstep(8000.0, 1.0)
+        ..SimOpts::lockstep(1000.0, 1.0)
     };
     let mut sim = rig.start_sim(&opts, "sim1.log").unwrap();
     let active = Lifecycle::Running.as_u8();
     log.drain_until(LONG, "running", |t| {
-        t.lifecycle == active && t.plant_seq > 8000
+        t.lifecycle == active && t.plant_seq > 1000
     })
     .unwrap();
     let (m, g) = {
@@ -50,7 +50,7 @@ fn killed_plant_daemon_holds_then_resumes_with_a_new_plant() {
     log.drain().unwrap();
     let before = log.samples.len();
     let mut sim2 = rig
-        .start_sim(&SimOpts::lockstep(8000.0, 2.0), "sim2.log")
+        .start_sim(&SimOpts::lockstep(1000.0, 2.0), "sim2.log")
         .unwrap();
     log.drain_while_running(&mut sim2, Duration::from_secs(120))
         .unwrap();

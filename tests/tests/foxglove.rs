@@ -27,7 +27,7 @@ use trocar_dynamics::{Data, Model, forward_kinematics};
 use trocar_e2e::{Proc, Rig, SimOpts, bins, serial, workspace};
 
 const RATE: f64 = 1000.0;
-const PLANT_S: f64 = 3.0;
+const PLANT_S: f64 = 1.5;
 
 /// `target/foxglove-npm` with the client scripts and their pinned packages.
 fn npm_dir() -> PathBuf {
@@ -178,8 +178,7 @@ fn view_serves_the_daemon_across_a_restart_and_recordings_validate() {
         record.log_text().contains("recording")
     });
 
-    // The Prismatic Extension with the gains synthesized for 1 kHz (the paper's are refused
-    // at that rate).
+    // The Prismatic Extension with the shipped gains synthesized for 1 kHz.
     let gains = workspace().join("config/gains/synth_pe_w20_1khz.toml");
     let cfg = rig
         .daemon_config(

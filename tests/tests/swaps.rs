@@ -1,7 +1,8 @@
 //! Live swaps with the real processes: a gain set, then the Virtual Instrument, then the
 //! relaxed RCM, swapped in mid-run with `trocarctl`; no plant step goes unanswered, the
 //! controller torque changes by at most the rate limit per tick across every swap, and the
-//! tracking is still good afterwards.
+//! tracking is still good afterwards. At 1 kHz, the robot's rate, with one sample of delay
+//! (the daemon's default implicit law).
 #![allow(clippy::unwrap_used)]
 
 use std::time::Duration;
@@ -9,7 +10,7 @@ use std::time::Duration;
 use trocar_e2e::{Rig, Robot, SimOpts, TelemetryLog, ctl_draining, serial, workspace};
 use trocar_protocol::{Lifecycle, Telemetry};
 
-const RATE: f64 = 8000.0;
+const RATE: f64 = 1000.0;
 
 #[test]
 fn gain_and_mechanism_swaps_mid_run_keep_every_tick_and_the_rate_limit() {
@@ -54,7 +55,7 @@ fn gain_and_mechanism_swaps_mid_run_keep_every_tick_and_the_rate_limit() {
     assert!(out.contains("spectral radius"), "{out}");
     let seq_gains = log.samples.last().unwrap().plant_seq;
 
-    // Long enough for the settling window below (0.45 s) plus well over 1000 samples.
+    // Long enough for the settling window below (0.45 s) plus over half a second.
     log.drain_until(Duration::from_secs(60), "1 s more", |t| {
         t.plant_seq > seq_gains + RATE as u64
     })
@@ -173,7 +174,7 @@ fn gain_and_mechanism_swaps_mid_run_keep_every_tick_and_the_rate_limit() {
             n += 1;
             rcm = rcm.max(robot.rcm_distance(x.q().unwrap()));
         }
-        assert!(n > 1000, "{n} samples in [{from}, {to})");
+        assert!(n as f64 > 0.5 * RATE, "{n} samples in [{from}, {to})");
         let rms = (sq / n as f64).sqrt();
         eprintln!(
             "  from seq {from}: tip RMS {:.3} mm, RCM distance max {:.3} mm",

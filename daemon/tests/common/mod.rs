@@ -3,7 +3,7 @@
 //! to channels the test drives in place of the non-RT thread.
 #![allow(dead_code, clippy::unwrap_used)]
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use nalgebra::Vector3;
 use trocar_daemon::config::{DaemonConfig, ReferenceConfig};
@@ -14,12 +14,19 @@ use trocar_mechanism::pose::task;
 use trocar_mechanism::{GainSet, Law, Mechanism, PoseSolver};
 use trocar_protocol::{JointState, Telemetry, TorqueCommand};
 
+/// The Panda-with-instrument model (`models/panda_instrument.urdf`), parsed once per test
+/// process.
 pub fn model() -> Arc<Model> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../models/panda_instrument.urdf"
-    );
-    Arc::new(Model::from_urdf_file(path).unwrap())
+    static MODEL: OnceLock<Arc<Model>> = OnceLock::new();
+    MODEL
+        .get_or_init(|| {
+            let path = concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../models/panda_instrument.urdf"
+            );
+            Arc::new(Model::from_urdf_file(path).unwrap())
+        })
+        .clone()
 }
 
 /// The paper's centre pose: tip at (0.45, 0, 0.15), shaft through the RCM, J2 = pi/6,

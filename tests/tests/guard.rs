@@ -468,17 +468,17 @@ fn hold_drift(hold: &[Telemetry]) -> HoldDrift {
 /// model it has and accepts; the implicit law's predictor over-estimates the wrist, its
 /// unsafe side). PE Table 1 at 1 kHz, sampled with one sample of delay, `trocar-sim`'s
 /// ideal plant otherwise, 10 s of plant time, monitor off. Without the tank the loop
-/// diverges (measured 244–580 rad/s in four runs); with a 0.5 J tank (floor 0.05 J) the
-/// tank acts on most ticks (5148 of 5232 … 9406 of 9491) and the loop stays `running` with
-/// the joint speed below 20 rad/s (measured 5.6–10.2): held far below the unguarded run,
-/// but not accurate (the wrist's gravity is also 0.3 of the model's, so the feed-forward,
-/// which the tank does not scale, lifts it: the shaft left the port by 47–680 mm), and in
-/// three of the four runs the level fell below the floor (to −0.07, −0.87, −0.98 J; 0.050 J
-/// in the fourth), which the tank's design does not allow, so it is not asserted: the safety stage's rate limit (1000
-/// N·m/s) keeps the sent torque from following the tank's cut, and the tank pays for the
-/// difference. With `[limits] rate_limit = 1e9` (one run) the level stays at the floor
-/// (min 0.050 J), 6.3 rad/s, RCM max 33 mm. The test judges both runs from the published joint states (speed, RCM
-/// distance with its own model) and the tank's telemetry (acting flag, level).
+/// diverges (measured 244–580 rad/s in four runs before, 324–365 rad/s in three since);
+/// with a 0.5 J tank (floor 0.05 J) the tank acts on most ticks and the loop stays
+/// `running` with the joint speed below 20 rad/s (measured 4.2–6.3 rad/s in three runs):
+/// held far below the unguarded run, but not accurate (the wrist's gravity is also 0.3 of
+/// the model's, so the feed-forward, which the tank does not scale, lifts it: the shaft
+/// leaves the port by 36–93 mm). The level never goes below the floor: the tank chooses
+/// its share on the torque the safety stage's rate limit (1000 N·m/s) will let through
+/// and keeps in reserve the work of ramping it down at that limit (before, it fell to
+/// −0.07, −0.87, −0.98 J in three of four runs). Measured minimum levels: 0.050 J in
+/// three runs of three. The test judges the runs from the published joint states (speed,
+/// RCM distance with its own model) and the tank's telemetry (acting flag, level).
 #[test]
 fn wrist_lighter_than_the_model_makes_the_tank_act_and_the_loop_stays_bounded() {
     let _g = serial();
@@ -518,7 +518,7 @@ fn wrist_lighter_than_the_model_makes_the_tank_act_and_the_loop_stays_bounded() 
         .map(|t| robot.rcm_distance(t.q().unwrap()) * 1e3)
         .fold(0.0f64, f64::max);
     eprintln!(
-        "wrist inertia x0.3, PE Table 1, 1 kHz: without the tank max joint speed {free_v:.2} rad/s; with a 0.5 J tank: {v:.3} rad/s, RCM max {rcm_max_mm:.2} mm, acting on {acting} of {} running ticks, level min {level_min:.3} J, paid {paid_end:.3} J",
+        "wrist inertia x0.3, PE Table 1, 1 kHz: without the tank max joint speed {free_v:.2} rad/s; with a 0.5 J tank: {v:.3} rad/s, RCM max {rcm_max_mm:.2} mm, acting on {acting} of {} running ticks, level min {level_min:.5} J, paid {paid_end:.3} J",
         tel.len()
     );
     assert!(
@@ -532,6 +532,11 @@ fn wrist_lighter_than_the_model_makes_the_tank_act_and_the_loop_stays_bounded() 
         "joint speed {v} rad/s: no better than unguarded"
     );
     assert!(v < 20.0, "joint speed {v} rad/s with the tank");
+    // The floor, to the rounding of the present-speed forecast the reserve is made with.
+    assert!(
+        level_min >= 0.05 - 5e-4,
+        "the tank level went to {level_min} J, below its 0.05 J floor"
+    );
 }
 
 /// Largest joint speed over the running samples, rad/s.

@@ -11,6 +11,7 @@ use super::ControlStep;
 use super::intake::Sample;
 use super::monitor::Observed;
 use super::sources::{Blended, Mix, Source};
+use super::tank::Ramp;
 use crate::lifecycle::{HoldReason, Lifecycle};
 use crate::shared::RtReport;
 
@@ -33,6 +34,10 @@ impl ControlStep {
             return 0;
         }
         let (q, qd) = (&sample.q[..n], &sample.qd[..n]);
+        let ramp = Ramp {
+            last: self.safety.last_control(),
+            step: self.safety.limits().rate_limit * sample.dt,
+        };
         let t = self.tank.guard(
             q,
             qd,
@@ -41,6 +46,7 @@ impl ControlStep {
             blended.energy,
             &mut blended.control[..n],
             &hold[..n],
+            &ramp,
         );
         self.tank_tick = t;
         let s = &self.shared;

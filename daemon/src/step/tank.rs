@@ -18,10 +18,32 @@
 //! in discrete time, whatever the model error, the contact or the lost packets.
 //!
 //! Each tick the tank picks the largest `β ≤ 1` such that the level, after paying this
-//! period's defect and the energy the command would inject over the next period at the
-//! current velocity (`max(0, T uᵀ q̇)`), stays above the floor, and sends
-//! `β u + (1 − β) u_d`, where `u_d = −D q̇` is the hold damping (dissipative). `β` drops at
-//! once and comes back at most at `1/recover_s` per second. The port energy counted is
+//! period's defect and its share of the stored energy (the upper bound applied), keeps
+//! above the floor what the command commits it to, and sends `β u + (1 − β) u_d`, where
+//! `u_d = −D q̇` is the hold damping (dissipative). `β` drops at once and comes back at
+//! most at `1/recover_s` per second.
+//!
+//! The commitment is judged on what the safety stage will send, not on the command: its
+//! rate limit `R` (1000 N·m/s, a hard rule of the Franka's torque interface, kept) moves
+//! the sent control torque `s` by at most `ΔR = R T` per tick, so a cut reaches the robot
+//! over several ticks and the tank pays for each of them. With `s(β)` the command moved
+//! from the last sent torque by at most `ΔR` per joint and `c(β) = s(β) − (1 − β) δ u_d`
+//! the controller's share of it, the commitment is, at the present joint speed,
+//!
+//! ```text
+//! E(β) = max(0, T c(β)ᵀ q̇)  +  T Σ_i |q̇_i| Σ_(j≥1) max(0, |s_i(β) − δ u_d,i| − j ΔR)
+//! ```
+//!
+//! the work over the period the answer acts, and the work of ramping the sent torque down
+//! to the damping at the rate limit afterwards (the ticks `j` after it; at the speed's
+//! magnitude, its sign over the ramp being unknown). The torques in flight (sent, not yet
+//! acted) are reserved first. If the share chosen at one tick fits, cutting to `β = 0` at
+//! the next one fits too (the same ramp, one tick further on), so the level stays at the
+//! floor as long as the speed over a ramp is what it was when the ramp was planned; `β` is
+//! found by bisection (the commitment grows with it). Without the rate limit the ramp term
+//! is zero and this is the one-period forecast alone. Letting the rate limiter cut faster
+//! toward the damping when the tank asks would break the interface's rule, and a torque
+//! step toward zero is no safer for the robot than the ramp: the tank acts early instead. The port energy counted is
 //! the controller's share of what was sent (the sent torque minus the damping blended in):
 //! the damping is a passive element of its own, and what it dissipates does not refill the
 //! tank. A tank drained by a controller that creates energy therefore stays drained (the
@@ -165,6 +187,84 @@ pub(crate) struct TankTick {
 }
 
 const SLOTS: usize = MAX_PORT_DELAY as usize + 1;
+
+/// Bisection steps for the share `β` (2⁻²⁴ of the range: far below what a tick changes).
+const BISECTIONS: usize = 24;
+
+/// Sum over the ticks after the next of what is left of a torque of magnitude `a` ramped
+/// toward zero by `step` per tick, `Σ_(j≥1) max(0, a − j·step)` (N·m·ticks; 0 without a
+/// finite positive step).
+fn ramp_tail(a: f64, step: f64) -> f64 {
+    if !(step.is_finite() && step > 0.0 && a > step) {
+        return 0.0;
+    }
+    // Terms j = 1 ..= m are positive: m = ceil(a / step) − 1.
+    let m = ((a / step).ceil() - 1.0).max(0.0);
+    m * a - step * m * (m + 1.0) / 2.0
+}
+
+/// What a choice of the share `β` commits the tank to (one tick's inputs, dims `n`).
+struct Blend<'a> {
+    /// The controller's command, N·m.
+    control: &'a [f64],
+    /// The full hold damping `u_d`, N·m (blended in scaled by `delta`).
+    damping: &'a [f64],
+    delta: f64,
+    qd: &'a [f64],
+    ramp: &'a Ramp<'a>,
+    dt: f64,
+}
+
+impl Blend<'_> {
+    /// The energy the command with share `beta` commits the tank to beyond its share of the
+    /// stored energy, J: the work over the period it acts of the controller's share of what
+    /// the safety stage will send (`β u + (1 − β) δ u_d` moved from the last sent torque by
+    /// at most the rate step, minus the damping blended in), and the work of ramping that
+    /// share down to zero at the rate limit afterwards, which no later cut can avoid. Both
+    /// at the present joint speed; the ramp's at its magnitude, since its sign over the
+    /// ramp is unknown.
+    fn commitment(&self, beta: f64) -> f64 {
+        let (mut power, mut tail) = (0.0, 0.0);
+        for (i, (&u, &d_full)) in self.control.iter().zip(self.damping).enumerate() {
+            let d_full = self.delta * d_full;
+            let d = (1.0 - beta) * d_full;
+            let wanted = beta * u + d;
+            let sent = match self.ramp.last.get(i) {
+                Some(&last) if self.ramp.step.is_finite() => {
+                    wanted.clamp(last - self.ramp.step, last + self.ramp.step)
+                }
+                _ => wanted,
+            };
+            let share = sent - d;
+            power += share * self.qd[i];
+            // After a full cut the sent torque ramps to the damping `δ u_d`: what is left
+            // of the way is the controller's share on each tick of the ramp.
+            tail += self.qd[i].abs() * ramp_tail((sent - d_full).abs(), self.ramp.step);
+        }
+        let cost = (self.dt * power).max(0.0) + self.dt * tail;
+        if cost.is_nan() { f64::INFINITY } else { cost }
+    }
+}
+
+/// What the safety stage will let the sent control torque do this tick: move from `last`
+/// (the control part it sent last, N·m, dim `n`) by at most `step` per joint (N·m: the
+/// rate limit times the period).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Ramp<'a> {
+    /// Control part sent last tick (after safety, gravity feed-forward excluded), N·m.
+    pub last: &'a [f64],
+    /// Largest change per joint this tick, N·m (`inf`: no rate limit).
+    pub step: f64,
+}
+
+impl Ramp<'static> {
+    /// No rate limit.
+    #[cfg(test)]
+    pub const NONE: Self = Self {
+        last: &[],
+        step: f64::INFINITY,
+    };
+}
 
 /// The tank's state (one per daemon).
 #[derive(Debug, Clone)]
@@ -313,6 +413,7 @@ impl Tank {
         stored: f64,
         control: &mut [f64],
         dissipative: &[f64],
+        ramp: &Ramp<'_>,
     ) -> TankTick {
         let n = self.n;
         let w = self.port_energy(q);
@@ -336,15 +437,39 @@ impl Tank {
                     (dt * p).max(0.0)
                 })
                 .sum();
-            let room = self.level - w + self.h_eff_prev - self.cfg.floor_j - in_flight;
-            let power: f64 = (0..n).map(|i| control[i] * qd[i]).sum();
-            let cost = stored + (dt * power).max(0.0);
-            let most = if room.is_nan() || room <= 0.0 {
+            // What the level would be after this tick for a share `β` (its stored energy
+            // paid, the upper bound applied) must keep room above the floor for the
+            // torques in flight and for what the command commits the tank to.
+            let available = self.level - w + self.h_eff_prev;
+            let blend = Blend {
+                control,
+                damping: dissipative,
+                delta,
+                qd,
+                ramp,
+                dt,
+            };
+            let (upper, floor) = (self.cfg.upper_j, self.cfg.floor_j);
+            let fits = |beta: f64| {
+                let after = (available - beta * stored).min(upper);
+                after - floor - in_flight >= blend.commitment(beta)
+            };
+            let most = if available.is_nan() || !fits(0.0) {
                 0.0
-            } else if cost <= room {
+            } else if fits(1.0) {
                 1.0
             } else {
-                room / cost
+                // The largest share that fits (the cost grows with the share).
+                let (mut lo, mut hi) = (0.0, 1.0);
+                for _ in 0..BISECTIONS {
+                    let mid = 0.5 * (lo + hi);
+                    if fits(mid) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                lo
             };
             most.min(self.scale + dt / self.cfg.recover_s)
                 .clamp(0.0, 1.0)

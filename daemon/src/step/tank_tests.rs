@@ -2,6 +2,7 @@
 #![allow(clippy::unwrap_used)]
 
 use super::*;
+use crate::safety::{SafetyLimits, SafetyStage};
 
 /// Mass `m` (kg) on a line under a ZOH force applied `delay` periods after the state it
 /// answers, integrated exactly (constant force over a period: a parabola).
@@ -61,13 +62,22 @@ fn port_energy_is_the_exact_zoh_work() {
         for k in 0..2000 {
             let f = 3.0 * (k as f64 * 0.013).sin() + 1.5 * (k as f64 * 0.21).cos();
             let mut u = [0.0];
-            let tick = tank.guard(&[m.x], &[m.v], t, false, 0.0, &mut u, &[0.0]);
+            let tick = tank.guard(&[m.x], &[m.v], t, false, 0.0, &mut u, &[0.0], &Ramp::NONE);
             ports += tick.defect; // no stored energy: the defect is the port energy
             tank.record_sent(&[f]);
             m.step(f, t);
         }
         // The last period is not yet counted: count it.
-        let tick = tank.guard(&[m.x], &[m.v], t, false, 0.0, &mut [0.0], &[0.0]);
+        let tick = tank.guard(
+            &[m.x],
+            &[m.v],
+            t,
+            false,
+            0.0,
+            &mut [0.0],
+            &[0.0],
+            &Ramp::NONE,
+        );
         ports += tick.defect;
         let rel = (ports - m.work).abs() / m.work.abs().max(1e-12);
         assert!(rel < 1e-9, "delay {delay}: port {ports} vs ΔKE {}", m.work);
@@ -102,6 +112,7 @@ fn run_spring(
             stored,
             &mut u,
             &[-0.1 * c * mass.v],
+            &Ramp::NONE,
         );
         first.get_or_insert(tick.defect);
         if tick.acting {
@@ -188,14 +199,23 @@ fn scale_recovers_gradually() {
     let mut tank = Tank::new(cfg(0), 1);
     // Drain: a command costing more than the tank holds.
     let mut u = [1.0];
-    let tick = tank.guard(&[0.0], &[0.0], 1e-3, true, 50.0, &mut u, &[0.0]);
+    let tick = tank.guard(
+        &[0.0],
+        &[0.0],
+        1e-3,
+        true,
+        50.0,
+        &mut u,
+        &[0.0],
+        &Ramp::NONE,
+    );
     assert!(tick.scale < 0.05, "{tick:?}");
     // Then nothing stored, nothing moving: β rises by dt/recover_s per tick.
     let mut prev = tick.scale;
     for _ in 0..10 {
         let mut u = [0.0];
         let s = tank
-            .guard(&[0.0], &[0.0], 1e-3, true, 0.0, &mut u, &[0.0])
+            .guard(&[0.0], &[0.0], 1e-3, true, 0.0, &mut u, &[0.0], &Ramp::NONE)
             .scale;
         assert!(s - prev <= 1e-3 / 0.05 + 1e-12);
         prev = s;
@@ -213,7 +233,7 @@ fn hold_on_spring(k: f64, m: f64, d: f64, t: f64, steps: usize, tank: &mut Tank)
     let mut cut = 0;
     for _ in 0..steps {
         let mut u = [-d * v];
-        let tick = tank.guard(&[x], &[v], t, false, 0.0, &mut u, &[-d * v]);
+        let tick = tank.guard(&[x], &[v], t, false, 0.0, &mut u, &[-d * v], &Ramp::NONE);
         if tick.damping_scale < 1.0 {
             cut += 1;
         }
@@ -272,6 +292,7 @@ fn late_damping_on_a_stiff_contact_is_cut_and_a_free_mass_is_still_braked() {
             0.0,
             &mut u,
             &[-5.0 * mass.v],
+            &Ramp::NONE,
         );
         assert_eq!(tick.damping_scale, 1.0);
         tank.record_sent(&u);
@@ -331,4 +352,76 @@ fn bad_sections_are_refused_by_name() {
         assert_eq!(e.key, key, "{e}");
     }
     TankSection::default().validate().unwrap();
+}
+
+/// A spring `k` (N/m) with a negative damper `c` (N·s/m: the controller creates energy)
+/// on a mass `m` (kg), one sample of delay, through `tank` and the safety stage's rate
+/// limit `rate` (N/s, the tank told the ramp); the hold damping is `−0.5 v`. Returns the
+/// lowest level (J), the ticks the tank acted, the largest kinetic energy (J) and the
+/// controller's work on the mass over the run (J, by the energy theorem).
+fn anti_damped_rate_limited(
+    (k, c, m, t): (f64, f64, f64, f64),
+    rate: f64,
+    steps: usize,
+    tank: &mut Tank,
+) -> (f64, u32, f64, f64) {
+    let mut safety = SafetyStage::new(SafetyLimits::new(&[1e6], rate).unwrap());
+    let mut mass = Mass::new(m, 0.05, 1);
+    let (mut level_min, mut acting, mut max_ke) = (f64::MAX, 0, 0.0f64);
+    for _ in 0..steps {
+        let mut u = [-k * mass.x + c * mass.v];
+        let stored = 0.5 * k * mass.x * mass.x;
+        let ramp = Ramp {
+            last: safety.last_control(),
+            step: rate * t,
+        };
+        let tick = tank.guard(
+            &[mass.x],
+            &[mass.v],
+            t,
+            true,
+            stored,
+            &mut u,
+            &[-0.5 * mass.v],
+            &ramp,
+        );
+        level_min = level_min.min(tick.level);
+        acting += u32::from(tick.acting);
+        let mut sent = [0.0];
+        safety.apply(&u, &[0.0], &[0.0], t, &mut sent);
+        tank.record_sent(&sent);
+        mass.step(sent[0], t);
+        max_ke = max_ke.max(0.5 * m * mass.v * mass.v);
+    }
+    (level_min, acting, max_ke, mass.work)
+}
+
+#[test]
+fn the_level_stays_at_the_floor_under_the_torque_rate_limit() {
+    // 1 kg on 50 N/m (1.1 Hz) with a negative damper of 2 N·s/m: the controller creates
+    // energy every period and the tank (0.2 J, floor 0.05 J) must stop it. The safety
+    // stage lets the sent force move by at most `rate * T` per tick, so a cut reaches the
+    // mass over several ticks, during which the sent force keeps working on it.
+    let plant = (50.0, 2.0, 1.0, 1e-3);
+    let section = TankSection {
+        upper_j: 0.2,
+        initial_j: 0.2,
+        floor_j: 0.05,
+        ..TankSection::default()
+    };
+    for rate in [1e9, 100.0, 30.0, 10.0] {
+        let mut tank = Tank::new(section, 1);
+        let (level_min, acting, max_ke, work) =
+            anti_damped_rate_limited(plant, rate, 6000, &mut tank);
+        eprintln!(
+            "anti-damped spring, one sample of delay, 1 kHz, 6 s, rate limit {rate} N/s: \
+             level min {level_min:.5} J (floor 0.05 J), acting on {acting} ticks, kinetic \
+             energy max {max_ke:.4} J, work on the mass {work:.4} J"
+        );
+        assert!(acting > 0, "rate {rate}: the tank never acted");
+        assert!(
+            level_min >= 0.05 - 1e-4,
+            "rate {rate} N/s: level {level_min} J below the 0.05 J floor"
+        );
+    }
 }

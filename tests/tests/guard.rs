@@ -7,7 +7,7 @@
 //! leave the loop bounded; the daemon's counters match independent counts; a breach names
 //! its bound and `arm` resumes, the hold keeping the pose where it began. A stiff body wall
 //! (10⁶ N/m) diverges and is held within 50 ms of the onset by the joint-acceleration
-//! bound, the shaft kept at the port; with the monitor off, a wrist lighter than the
+//! bound, the shaft kept at the port and the arm brought to rest; with the monitor off, a wrist lighter than the
 //! controller's model makes the tank act and the loop stays bounded.
 #![allow(clippy::unwrap_used)]
 
@@ -331,20 +331,25 @@ fn accelerations(tel: &[Telemetry], rate: f64) -> Vec<(usize, f64)> {
 }
 
 /// A stiff body wall at the RCM (10⁶ N/m, undamped, `[plant.wall]`) against the Prismatic
-/// Extension with the paper's Table 1 gains at 1 kHz (sampled, one sample of delay, 4 s of
+/// Extension with the paper's Table 1 gains at 1 kHz (sampled, one sample of delay, 8 s of
 /// plant time): an oscillation near 160 Hz grows from inside the nominal envelope. The
 /// promise: the default monitor holds within 50 ms of the onset (the first tick from which
 /// the joint-acceleration envelope, its largest over 6 ms, stays above twice the nominal
 /// run's largest for 20 ms, or until the breach if that comes sooner), the loop stays up, and the hold (a joint spring-damper about the pose where it
-/// began) keeps the shaft at the port. Measured (seven runs, 8 s each): the
-/// `joint_acceleration` bound (8 rad/s² RMS over 5 ms) holds 34, 36, 36, 37, 37 and 45 ms
-/// after the onset, and once (the gate's check had taken 5.9 s of plant time) `joint_speed`
-/// 21 ms after it; in the hold the shaft stays within 0.40–0.80 mm of the RCM and the tip
-/// within 2.97–3.88 mm of where the hold began (with the implicit law's disturbance
-/// estimate on: 25–32 ms, tip 3.0–6.4 mm, nine runs). Not at rest: a wrist oscillation near 190 Hz
-/// (joint 7 mostly) persists against the undamped wall, 2.4–4.1 rad/s peak in the last
-/// 0.3 s; it grows with the hold's spring off too (`[hold] stiffness = [0.0]`: 2.4 rad/s
-/// 2 s into the hold), and no torque applied 1.5 samples late damps a mode that fast.
+/// began, acting at the state extrapolated half a period past the answer's arrival) keeps
+/// the shaft at the port and brings the arm to rest. Measured before (seven runs, 8 s
+/// each): the `joint_acceleration` bound (8 rad/s² RMS over 5 ms) held 34, 36, 36, 37, 37
+/// and 45 ms after the onset, and once (the gate's check had taken 5.9 s of plant time)
+/// `joint_speed` 21 ms after it (with the implicit law's disturbance estimate on: 25–32
+/// ms, nine runs); the hold at the measured state then kept the shaft within 0.40–0.80 mm
+/// of the RCM and the tip within 3.0–6.4 mm of where the hold began, but a wrist
+/// oscillation near 190 Hz persisted, 2.4–4.1 rad/s peak in the last 0.3 s: the hold's
+/// damping applied 1.5 samples late injects energy into the wall's mode near 200 Hz
+/// (discrete radius 1.0055, `daemon/src/step/hold_loop_tests.rs`). With the hold at the
+/// extrapolated state (radius 0.9937 there), five runs: held 28, 28, 28, 32 and 32 ms
+/// after the onset by `joint_acceleration`, the shaft within 0.0056–0.0058 mm of the RCM,
+/// the tip within 0.86–0.90 mm of where the hold began, and at rest: at most 4.5·10⁻¹¹
+/// rad/s in the last 0.3 s.
 #[test]
 fn stiff_body_wall_divergence_is_held_within_50_ms() {
     let _g = serial();
@@ -410,7 +415,7 @@ fn stiff_body_wall_divergence_is_held_within_50_ms() {
     let tail = &o.tel[o.tel.len().saturating_sub(300)..];
     let v_end = tail.iter().map(max_speed).fold(0.0f64, f64::max);
     eprintln!(
-        "stiff wall: nominal acceleration {nominal_acc:.2} rad/s², onset at seq {}, breach at seq {} ({:.1} ms later, {}, {:.2} > {:.2}), {drift:?}, speed in the last 0.3 s {v_end:.3} rad/s",
+        "stiff wall: nominal acceleration {nominal_acc:.2} rad/s², onset at seq {}, breach at seq {} ({:.1} ms later, {}, {:.2} > {:.2}), {drift:?}, speed in the last 0.3 s {v_end:.2e} rad/s",
         o.tel[start].plant_seq,
         o.tel[breach].plant_seq,
         lag * 1e3,
@@ -426,14 +431,15 @@ fn stiff_body_wall_divergence_is_held_within_50_ms() {
         "{bound:?}"
     );
     assert!(o.tel[breach..].iter().all(|t| t.lifecycle == SAFE_HOLD));
-    assert!(drift.rcm_max_mm < 5.0, "the shaft left the port: {drift:?}");
-    // The tip's largest excursion includes the wrist oscillation below (3.0-6.4 mm in nine
-    // runs with the disturbance estimate on); without the hold's spring the shaft drifted
-    // 58-76 mm out of the wall.
-    assert!(drift.tip_max_mm < 10.0, "the tip drifted: {drift:?}");
-    // Not at rest: a wrist oscillation near 190 Hz (joint 7 mostly) persists against the
-    // undamped wall, also with the hold's spring off; it stays bounded.
-    assert!(v_end < 10.0, "moving at {v_end} rad/s in the hold");
+    assert!(
+        drift.rcm_max_mm < 0.05,
+        "the shaft left the port: {drift:?}"
+    );
+    // Without the hold's spring the shaft drifted 58-76 mm out of the wall.
+    assert!(drift.tip_max_mm < 2.0, "the tip drifted: {drift:?}");
+    // At rest: the wall's mode near 200 Hz is damped by the hold at the extrapolated
+    // state (before, at the measured state, it persisted at 2.4-4.1 rad/s).
+    assert!(v_end < 1e-3, "moving at {v_end} rad/s in the hold");
 }
 
 /// How far the arm went during a hold (from its first tick `hold[0]` on), judged from the

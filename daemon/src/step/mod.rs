@@ -11,7 +11,7 @@
 //! | 2 commands | [`transitions`] | apply arm, disarm, clear fault, stop, reference from the non-RT thread |
 //! | 3 lifecycle | [`transitions`] | move the lifecycle; entering `running` re-initialises the controller from the robot state (springs relaxed, reference re-based at the tip) and blends from the hold torque |
 //! | 4 swap | [`sources`] | at the tick boundary take a prepared controller: activated at the current state and blended in over `ramp_s` while the old one keeps running, then the old one is retired to the non-RT thread |
-//! | 5 sources | [`sources`] | `g(q)` once for everyone, the hold torque `g(q) − K sat(q − q_h) − D q̇` (spring-damper about the pose where the hold began), tick the active (and previous) controller |
+//! | 5 sources | [`sources`] | `g(q)` once for everyone, the hold torque `g(q) − K sat(q̂ − q_h) − D v̂` (spring-damper about the pose where the hold began, at the state extrapolated to the middle of the period the answer acts over), tick the active (and previous) controller |
 //! | 6 blend | [`sources`] | quintic blend of two sources, control and feed-forward parts apart |
 //! | 6a tank | [`guard`], [`tank`] | exact ZOH port energy, passivity defect, bounded tank; blends the command toward the hold damping when the tank would run dry |
 //! | 6b monitor | [`guard`], [`monitor`] | divergence bounds (joint and virtual-joint speeds and range, RCM distance, stored energy, sustained safety limiting, energy the tank paid and the joint acceleration over short windows); a breach holds at once |
@@ -56,7 +56,7 @@ pub use tank::{MAX_PORT_DELAY, TankConfigError, TankSection};
 
 use intake::{Sample, SampleIntake};
 use monitor::Monitor;
-use sources::{Blended, HoldSpring, Mix, Source, Sources, SwapOutcome, TickInputs};
+use sources::{Blended, HoldSpring, HoldState, Mix, Source, Sources, SwapOutcome, TickInputs};
 use tank::{Tank, TankTick};
 
 /// The RT algorithm: one instance per daemon, all buffers preallocated in [`Self::new`].
@@ -294,7 +294,8 @@ impl ControlStep {
     }
 
     /// Computes `g(q)` once for every source and the hold torque of this tick (gravity,
-    /// the hold spring about the pose the hold began at, damping); a restarted or faulted
+    /// the hold spring about the pose the hold began at, damping, both half a period after
+    /// the answer reaches the plant, by the measured acceleration); a restarted or faulted
     /// plant forgets that pose and the safety stage's torque history.
     fn hold_torque(&mut self, sample: &Sample) -> [f64; MAX_JOINTS] {
         let n = self.cfg.n;
@@ -306,14 +307,24 @@ impl ControlStep {
             // The plant restarted or brakes: the pose the hold began at means nothing.
             self.sources.forget_hold_pose();
         }
+        // Ahead to the middle of the period the answer acts over (the plant's timing, the
+        // tank's `port_delay`).
+        let lead_ticks = f64::from(self.cfg.tank.port_delay) + 0.5;
         let spring = HoldSpring {
             stiffness: &self.cfg.hold_stiffness[..n],
             damping: &self.cfg.hold_damping[..n],
             max_offset: self.cfg.hold_max_offset,
+            lead_s: lead_ticks * sample.dt,
+        };
+        let state = HoldState {
+            q,
+            qd,
+            elapsed: sample.elapsed,
+            fresh: sample.fresh() && !restarted,
         };
         // The hold pose follows the robot while the hold commands nothing.
         let follow = self.lifecycle == Lifecycle::Running && !self.sources.blend_uses_hold();
-        let hold = self.sources.set_hold(gravity, &spring, q, qd, follow);
+        let hold = self.sources.set_hold(gravity, &spring, &state, follow);
         if restarted {
             // Our torque history means nothing to the plant either.
             self.safety.reset_to(&hold[..n]);

@@ -1,5 +1,7 @@
-//! Stages 4–5, the torque sources and their blend: the hold torque `g(q) − K sat(q − q_h)
-//! − D q̇` (a joint spring-damper about the pose where the hold began), the
+//! Stages 4–5, the torque sources and their blend: the hold torque `g(q) − K sat(q̂ − q_h)
+//! − D v̂` (a joint spring-damper about the pose where the hold began, at the state
+//! extrapolated by the measured acceleration to the middle of the period the answer acts
+//! over: [`Sources::set_hold`]), the
 //! active controller and the previous one (kept ticking during a swap ramp), the swap at a
 //! tick boundary, and the quintic blend from one source to another.
 //!
@@ -24,7 +26,7 @@ use crate::shared::SwapKind;
 /// What feeds a blend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Source {
-    /// `g(q) − K sat(q − q_h) − D q̇`.
+    /// `g(q) − K sat(q̂ − q_h) − D v̂`.
     Hold,
     /// The active controller.
     Active,
@@ -172,6 +174,8 @@ pub(crate) struct Sources {
     prev: Contribution,
     /// The pose the hold spring pulls toward, rad (`None` until the first sample).
     hold_pose: Option<[f64; MAX_JOINTS]>,
+    /// The joint velocities of the last fresh sample, rad/s (`None` after one that was not).
+    qd_prev: Option<[f64; MAX_JOINTS]>,
 }
 
 /// The hold's joint spring-damper (dims `n`).
@@ -183,6 +187,23 @@ pub(crate) struct HoldSpring<'a> {
     pub damping: &'a [f64],
     /// Largest deflection, rad.
     pub max_offset: f64,
+    /// How far ahead of the measured state the spring-damper acts, s: to the middle of the
+    /// period the answer acts over (`(port_delay + ½) T`); 0: at the measured state.
+    pub lead_s: f64,
+}
+
+/// The sample the hold acts on (dims `n`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HoldState<'a> {
+    /// Joint positions, rad.
+    pub q: &'a [f64],
+    /// Joint velocities, rad/s.
+    pub qd: &'a [f64],
+    /// Time since the previous sample, s (0: none).
+    pub elapsed: f64,
+    /// The sample is fresh (else the measured acceleration is unknown: the hold acts at
+    /// the measured state, and the next sample too).
+    pub fresh: bool,
 }
 
 impl Sources {
@@ -196,6 +217,7 @@ impl Sources {
             act: Contribution::ZERO,
             prev: Contribution::ZERO,
             hold_pose: None,
+            qd_prev: None,
         }
     }
 
@@ -317,25 +339,39 @@ impl Sources {
         SwapOutcome::Swapped { kind, ids, old }
     }
 
-    /// Sets the hold source `g(q) − K sat(q − q_h) − D q̇` (`gravity`: `g(q)`, or `None`
-    /// without gravity compensation; dims `n`) and returns its damping part `−D q̇` (the
+    /// Sets the hold source `g(q) − K sat(q̂ − q_h) − D v̂` (`gravity`: `g(q)`, or `None`
+    /// without gravity compensation; dims `n`) and returns its damping part `−D v̂` (the
     /// dissipative torque the tank blends toward and the safety stage falls back to).
+    ///
+    /// `(q̂, v̂)` is the state `spring.lead_s` ahead of the measured one, extrapolated with
+    /// the measured acceleration `a = (q̇ − q̇_prev) / elapsed`: `v̂ = q̇ + lead · a`,
+    /// `q̂ = q + lead · q̇`. The answer acts one sample late and over a period; at the
+    /// measured state a damper lags its velocity by 1.5 periods at 1 kHz, which is more than
+    /// a quarter period for any mode above 167 Hz: there it injects energy. A stiff contact
+    /// makes such a mode (the 10⁶ N/m body wall against the light wrist: near 200 Hz), and
+    /// the hold at the measured state is unstable on it (discrete radius 1.0055, the tests
+    /// below). The measured acceleration carries the contact's force, which the robot model
+    /// does not know (a model-based prediction leaves the radius at 1.0047), and with it the
+    /// lag is compensated to first order: radius 0.9937, the wall mode damped. In
+    /// continuous time `−D (q̇ + lead q̈)` is a damper and an inerter of `D · lead` (1.5·10⁻³
+    /// kg·m² on joint 7 against its 0.021 of the model), both passive; the damping's late
+    /// action is still judged by the tank's observer. Without a measured acceleration (the
+    /// first sample, one after a gap) it acts at the measured state.
     ///
     /// `q_h` is the hold pose: while `follow` (the hold commands nothing: running, no
     /// blend with the hold) it is the current `q`, so a hold begins at the pose of the last
     /// tick before it; otherwise it stays and the spring pulls the arm back to it. Farther
     /// than `spring.max_offset` from it the pose is dragged along (the spring torque stays
     /// at `K · max_offset`; what the drag takes is lost). A spring about a fixed pose and
-    /// a damper: passive in continuous time (`Re Z(jω) = D ≥ 0`); the damping's late
-    /// action is judged by the tank's observer.
+    /// a damper: passive in continuous time (`Re Z(jω) = D ≥ 0`).
     pub fn set_hold(
         &mut self,
         gravity: Option<&[f64]>,
         spring: &HoldSpring<'_>,
-        q: &[f64],
-        qd: &[f64],
+        state: &HoldState<'_>,
         follow: bool,
     ) -> [f64; MAX_JOINTS] {
+        let (q, qd) = (state.q, state.qd);
         let n = q.len().min(qd.len()).min(MAX_JOINTS);
         let mut h = Contribution::ZERO;
         if let Some(g) = gravity {
@@ -346,26 +382,46 @@ impl Sources {
             a[..n].copy_from_slice(&q[..n]);
             self.hold_pose = Some(a);
         }
+        let lead = if spring.lead_s.is_finite() && spring.lead_s > 0.0 {
+            spring.lead_s
+        } else {
+            0.0
+        };
+        let prev = self
+            .qd_prev
+            .filter(|_| state.fresh && state.elapsed.is_finite() && state.elapsed > 0.0);
         let anchor = self.hold_pose.get_or_insert([0.0; MAX_JOINTS]);
         let mut damping = [0.0; MAX_JOINTS];
         for i in 0..n {
             let k = spring.stiffness.get(i).copied().unwrap_or(0.0);
             let d = spring.damping.get(i).copied().unwrap_or(0.0);
+            let v = match prev {
+                Some(p) => qd[i] + lead * (qd[i] - p[i]) / state.elapsed,
+                None => qd[i],
+            };
+            let ahead = q[i] + lead * qd[i];
             if !anchor[i].is_finite() {
                 anchor[i] = q[i];
             }
-            let mut e = q[i] - anchor[i];
+            let mut e = ahead - anchor[i];
             if !e.is_finite() {
                 // A non-finite state: no spring (the safety stage handles the rest).
                 e = 0.0;
             } else if e.abs() > spring.max_offset {
                 e = spring.max_offset.copysign(e);
-                anchor[i] = q[i] - e;
+                anchor[i] = ahead - e;
             }
-            damping[i] = -d * qd[i];
+            damping[i] = -d * v;
             h.control[i] = -k * e + damping[i];
         }
         self.hold = h;
+        if state.fresh && qd[..n].iter().all(|v| v.is_finite()) {
+            let mut p = [0.0; MAX_JOINTS];
+            p[..n].copy_from_slice(&qd[..n]);
+            self.qd_prev = Some(p);
+        } else {
+            self.qd_prev = None;
+        }
         damping
     }
 
@@ -512,27 +568,72 @@ mod tests {
             stiffness: &k,
             damping: &d,
             max_offset: 0.1,
+            lead_s: 0.0,
+        };
+        let at = |q: &'static [f64], qd: &'static [f64]| HoldState {
+            q,
+            qd,
+            elapsed: 1e-3,
+            fresh: true,
         };
         let mut s = Sources::new();
-        let qd = [0.5, -2.0];
+        let qd = &[0.5, -2.0];
         // Following: the pose is the robot's, the hold is the damping alone.
-        let damping = s.set_hold(None, &spring, &[1.0, 2.0], &qd, true);
+        let damping = s.set_hold(None, &spring, &at(&[1.0, 2.0], qd), true);
         assert_eq!(&damping[..2], &[-10.0, 2.0]);
         assert_eq!(&s.hold.control[..2], &[-10.0, 2.0]);
         // Holding: 0.05 rad and -0.02 rad from the pose.
-        s.set_hold(None, &spring, &[1.05, 1.98], &qd, false);
+        s.set_hold(None, &spring, &at(&[1.05, 1.98], qd), false);
         let want = [-200.0 * 0.05 - 10.0, 5.0 * 0.02 + 2.0];
         for (c, w) in s.hold.control[..2].iter().zip(want) {
             assert!((c - w).abs() < 1e-12, "{c} vs {w}");
         }
         // 0.3 rad away: the deflection stays at 0.1 rad and the pose is dragged to 1.2.
-        s.set_hold(None, &spring, &[1.3, 2.0], &[0.0, 0.0], false);
+        s.set_hold(None, &spring, &at(&[1.3, 2.0], &[0.0, 0.0]), false);
         assert!((s.hold.control[0] + 20.0).abs() < 1e-12);
-        s.set_hold(None, &spring, &[1.25, 2.0], &[0.0, 0.0], false);
+        s.set_hold(None, &spring, &at(&[1.25, 2.0], &[0.0, 0.0]), false);
         assert!((s.hold.control[0] + 200.0 * 0.05).abs() < 1e-9);
         // Forgotten (a restarted plant): the next pose is taken as it is.
         s.forget_hold_pose();
-        s.set_hold(None, &spring, &[-3.0, 0.0], &[0.0, 0.0], false);
+        s.set_hold(None, &spring, &at(&[-3.0, 0.0], &[0.0, 0.0]), false);
         assert_eq!(&s.hold.control[..2], &[0.0, 0.0]);
     }
+
+    #[test]
+    fn hold_acts_at_the_state_extrapolated_by_the_measured_acceleration() {
+        let (k, d) = ([200.0], [20.0]);
+        let lead = 1.5e-3;
+        let spring = HoldSpring {
+            stiffness: &k,
+            damping: &d,
+            max_offset: 0.1,
+            lead_s: lead,
+        };
+        let mut s = Sources::new();
+        let state = |qd: &'static [f64], elapsed, fresh| HoldState {
+            q: &[0.0],
+            qd,
+            elapsed,
+            fresh,
+        };
+        // The first sample: no acceleration known, the damping at the measured velocity;
+        // the spring at the pose `lead` ahead (the pose followed: q_h = 0).
+        let u = s.set_hold(None, &spring, &state(&[1.0], 0.0, true), true);
+        assert_eq!(u[0], -20.0);
+        assert!((s.hold.control[0] - (-200.0 * lead - 20.0)).abs() < 1e-12);
+        // 1 ms later at 1.2 rad/s: a = 200 rad/s², v̂ = 1.2 + 1.5e-3 · 200 = 1.5 rad/s.
+        let u = s.set_hold(None, &spring, &state(&[1.2], 1e-3, true), false);
+        assert!((u[0] + 20.0 * 1.5).abs() < 1e-9, "{}", u[0]);
+        // A sample that is not fresh: at the measured state, and so is the next one.
+        let u = s.set_hold(None, &spring, &state(&[2.0], 1e-3, false), false);
+        assert_eq!(u[0], -40.0);
+        let u = s.set_hold(None, &spring, &state(&[2.5], 1e-3, true), false);
+        assert_eq!(u[0], -50.0);
+        let u = s.set_hold(None, &spring, &state(&[2.5], 1e-3, true), false);
+        assert_eq!(u[0], -50.0);
+    }
 }
+
+#[cfg(test)]
+#[path = "hold_loop_tests.rs"]
+mod hold_loop_tests;

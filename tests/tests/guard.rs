@@ -474,16 +474,17 @@ fn hold_drift(hold: &[Telemetry]) -> HoldDrift {
 /// model it has and accepts; the implicit law's predictor over-estimates the wrist, its
 /// unsafe side). PE Table 1 at 1 kHz, sampled with one sample of delay, `trocar-sim`'s
 /// ideal plant otherwise, 10 s of plant time, monitor off. Without the tank the loop
-/// diverges (measured 244–580 rad/s in four runs before, 324–365 rad/s in three since);
+/// diverges (measured 244–580 rad/s in four runs before, 299–399 rad/s in seven since);
 /// with a 0.5 J tank (floor 0.05 J) the tank acts on most ticks and the loop stays
-/// `running` with the joint speed below 20 rad/s (measured 4.2–6.3 rad/s in three runs):
+/// `running` with the joint speed below 20 rad/s (measured 3.5–4.7 rad/s in five runs):
 /// held far below the unguarded run, but not accurate (the wrist's gravity is also 0.3 of
 /// the model's, so the feed-forward, which the tank does not scale, lifts it: the shaft
-/// leaves the port by 36–93 mm). The level never goes below the floor: the tank chooses
+/// leaves the port by 30–41 mm). The level never goes below the floor: the tank chooses
 /// its share on the torque the safety stage's rate limit (1000 N·m/s) will let through
 /// and keeps in reserve the work of ramping it down at that limit (before, it fell to
-/// −0.07, −0.87, −0.98 J in three of four runs). Measured minimum levels: 0.050 J in
-/// three runs of three. The test judges the runs from the published joint states (speed,
+/// −0.07, −0.87, −0.98 J in three of four runs). Measured minimum levels: 0.0504, 0.0506,
+/// 0.0503, 0.0504, 0.0514 J in five runs (0.050 J in three with the hold at the measured
+/// state). The test judges the runs from the published joint states (speed,
 /// RCM distance with its own model) and the tank's telemetry (acting flag, level).
 #[test]
 fn wrist_lighter_than_the_model_makes_the_tank_act_and_the_loop_stays_bounded() {

@@ -20,7 +20,8 @@
 //! Each tick the tank picks the largest `β ≤ 1` such that the level, after paying this
 //! period's defect and its share of the stored energy (the upper bound applied), keeps
 //! above the floor what the command commits it to, and sends `β u + (1 − β) u_d`, where
-//! `u_d = −D q̇` is the hold damping (dissipative). `β` drops at once and comes back at
+//! `u_d = −D v̂` is the hold damping (dissipative; `v̂` the velocity the hold acts at,
+//! `sources.rs`). `β` drops at once and comes back at
 //! most at `1/recover_s` per second.
 //!
 //! The commitment is judged on what the safety stage will send, not on the command: its
@@ -382,7 +383,7 @@ impl Tank {
     }
 
     /// The monitor replaced this tick's command by the hold (control part `control`: the
-    /// spring about the hold pose plus the damping `damping` = `−D q̇`; changed in place):
+    /// spring about the hold pose plus the damping `damping` = `−D v̂`; changed in place):
     /// the damping is scaled by this tick's `δ`, and it is the hold's work, not the
     /// controller's.
     pub fn hold_now(&mut self, control: &mut [f64], damping: &[f64]) {
@@ -399,7 +400,7 @@ impl Tank {
     /// One tick on a fresh state `(q, qd)` (rad, rad/s, dim `n`), period `dt` (s): pays the
     /// last period's defect and, if `controller` (a controller feeds the command) and the
     /// tank is enabled, blends `control` (N·m, the command's control part, changed in
-    /// place) toward `dissipative` (the hold damping `−D q̇`) so that the level stays above
+    /// place) toward `dissipative` (the hold damping `−D v̂`) so that the level stays above
     /// the floor; without a controller (the hold) `control` is the hold (spring about the
     /// hold pose and damping) and only its damping is scaled by the observer's `δ`.
     /// `stored` is the controller's stored energy in the command (J).

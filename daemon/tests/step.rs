@@ -270,18 +270,27 @@ fn disarm_arm_and_stop_ramp_between_controller_and_hold() {
     assert!(worst <= 1000.0 / RATE + 1e-9);
     assert_eq!(rig.step.lifecycle(), Lifecycle::SafeHold);
     assert_eq!(rig.step.hold_reason(), HoldReason::Disarmed);
-    // Disarmed, after the ramp: exactly the hold torque g(q) − K (q − q_h) − D q̇ about one
-    // fixed pose q_h (the same on two ticks while the arm moves), near the arm.
+    // Disarmed, after the ramp: exactly the hold torque g(q) − K (q̂ − q_h) − D v̂ about one
+    // fixed pose q_h (the same on two ticks while the arm moves), near the arm, at the state
+    // 1.5 periods ahead (q̂ = q + L q̇, v̂ = q̇ + L Δq̇ / T, L = 1.5 T).
     let d = [20.0, 20.0, 20.0, 20.0, 3.0, 3.0, 1.0];
     let k = [200.0, 200.0, 200.0, 200.0, 20.0, 20.0, 5.0];
+    let lead = 1.5 / RATE;
+    let mut qd_prev = plant.qd.clone();
+    let tau = rig.tick(&plant.state());
+    plant.step(&tau);
     let mut poses = Vec::new();
     for _ in 0..2 {
         let s = plant.state();
         let tau = rig.tick(&s);
         let g = gravity(&model, &mut data, &plant.q);
         let q_h: Vec<f64> = (0..7)
-            .map(|j| plant.q[j] + (tau[j] - g[j] + d[j] * plant.qd[j]) / k[j])
+            .map(|j| {
+                let v = plant.qd[j] + lead * (plant.qd[j] - qd_prev[j]) * RATE;
+                plant.q[j] + lead * plant.qd[j] + (tau[j] - g[j] + d[j] * v) / k[j]
+            })
             .collect();
+        qd_prev = plant.qd.clone();
         for (j, (h, q)) in q_h.iter().zip(&plant.q).enumerate() {
             assert!((h - q).abs() <= 0.1, "joint {j}: far from the pose");
         }

@@ -402,21 +402,31 @@ fn the_level_stays_at_the_floor_under_the_torque_rate_limit() {
     // energy every period and the tank (0.2 J, floor 0.05 J) must stop it. The safety
     // stage lets the sent force move by at most `rate * T` per tick, so a cut reaches the
     // mass over several ticks, during which the sent force keeps working on it.
-    let plant = (50.0, 2.0, 1.0, 1e-3);
+    // The share chosen on the command itself (before the rate limit was judged) took the
+    // level to 0.0334 J at 30 N/s. With 400 N/m the spring stores 0.5 J at the start, more
+    // than the tank's upper bound.
     let section = TankSection {
         upper_j: 0.2,
         initial_j: 0.2,
         floor_j: 0.05,
         ..TankSection::default()
     };
-    for rate in [1e9, 100.0, 30.0, 10.0] {
+    for (k, rate) in [
+        (50.0, 1e9),
+        (50.0, 100.0),
+        (50.0, 30.0),
+        (50.0, 10.0),
+        (400.0, 1e9),
+        (400.0, 1000.0),
+        (400.0, 100.0),
+    ] {
         let mut tank = Tank::new(section, 1);
         let (level_min, acting, max_ke, work) =
-            anti_damped_rate_limited(plant, rate, 6000, &mut tank);
+            anti_damped_rate_limited((k, 2.0, 1.0, 1e-3), rate, 6000, &mut tank);
         eprintln!(
-            "anti-damped spring, one sample of delay, 1 kHz, 6 s, rate limit {rate} N/s: \
-             level min {level_min:.5} J (floor 0.05 J), acting on {acting} ticks, kinetic \
-             energy max {max_ke:.4} J, work on the mass {work:.4} J"
+            "anti-damped spring {k} N/m, one sample of delay, 1 kHz, 6 s, rate limit {rate} \
+             N/s: level min {level_min:.5} J (floor 0.05 J), acting on {acting} ticks, \
+             kinetic energy max {max_ke:.4} J, work on the mass {work:.4} J"
         );
         assert!(acting > 0, "rate {rate}: the tank never acted");
         assert!(

@@ -207,8 +207,10 @@ impl Default for LimitsSection {
     }
 }
 
-/// `[hold]`: the safe-hold torque `τ = g(q) − K sat(q − q_h) − D q̇` used while not
-/// running: a joint spring-damper about the pose `q_h` where the hold began.
+/// `[hold]`: the safe-hold torque `τ = g(q) − K sat(q̂ − q_h) − D v̂` used while not
+/// running: a joint spring-damper about the pose `q_h` where the hold began, at the state
+/// `(q̂, v̂)` extrapolated by the measured acceleration to the middle of the period the
+/// answer acts over (docs/daemon.md, "Sources").
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HoldSection {

@@ -1,7 +1,7 @@
 //! The divergence monitor: bounds checked every running tick on what the robot and the
 //! virtual mechanism do, independent of the controller's own checks (its certificate, its
-//! errors). A breach moves the lifecycle to a safe hold (the hold torque `g(q) − K sat(q −
-//! q_h) − D q̇` holds the arm at the pose of the tick before), disarms, and is reported as a fault event naming the bound
+//! errors). A breach moves the lifecycle to a safe hold (the hold torque `g(q) − K sat(q̂ −
+//! q_h) − D v̂` holds the arm at the pose of the tick before), disarms, and is reported as a fault event naming the bound
 //! and the value; `arm` resumes with the controller re-initialised from the robot state.
 //!
 //! | bound | default | why |

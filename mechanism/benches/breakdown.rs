@@ -1,6 +1,7 @@
 //! Cost of the parts of a tick (dynamics calls, coordinate evaluation, force evaluation,
 //! full tick), each the best of 400 batches of 500 calls so that a loaded machine still
-//! shows the unloaded cost. Run: `cargo bench -p trocar-mechanism -j 2 --bench breakdown`.
+//! shows the unloaded cost. Run: `cargo bench -p trocar-mechanism -j 2 --bench breakdown`;
+//! `-- WORD` runs only the stages whose name contains `WORD` (e.g. under `perf record`).
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
@@ -11,7 +12,17 @@ use trocar_dynamics::{self as dynamics, Model};
 use trocar_mechanism::pose::task;
 use trocar_mechanism::{Controller, Evaluator, GainSet, Law, Mechanism, PoseSolver, Reference};
 
+/// The stage-name filter: the first argument that is not an option (cargo passes `--bench`).
+fn filter() -> Option<String> {
+    std::env::args().skip(1).find(|a| !a.starts_with('-'))
+}
+
 fn time(name: &str, mut f: impl FnMut()) {
+    if let Some(word) = filter()
+        && !name.contains(&word)
+    {
+        return;
+    }
     for _ in 0..20000 {
         f();
     }

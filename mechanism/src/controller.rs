@@ -130,6 +130,8 @@ pub struct Controller {
     pub(crate) tau_flight: [f64; MAX_JOINTS],
     /// The implicit law's disturbance estimate (`implicit.rs`).
     pub(crate) observer: crate::implicit::DisturbanceObserver,
+    /// The implicit law's preallocated matrices (`implicit.rs`).
+    pub(crate) ws: Box<crate::implicit::ImplicitWorkspace>,
 }
 
 fn check_len(input: TickInput, x: &[f64], n: usize) -> Result<(), TickError> {
@@ -174,6 +176,7 @@ impl Controller {
             law: Law::EXPLICIT,
             tau_flight: [0.0; MAX_JOINTS],
             observer: Default::default(),
+            ws: Box::default(),
             mech,
         };
         ctl.set_gains(gains)?;

@@ -163,49 +163,59 @@ pub const MAX_DENSE: usize = crate::mechanism::MAX_JOINTS + crate::mechanism::MA
 /// allocation-free factorisations on the control path.
 pub type DenseMatrix = [[f64; MAX_DENSE]; MAX_DENSE];
 
-/// In-place Cholesky factorisation `A = L L^T` of the leading `n x n` block of `a` (only the
-/// lower triangle is read; `L` overwrites it). Returns false if `A` is not positive definite
-/// or not finite (then `a` is partly overwritten).
-#[allow(clippy::needless_range_loop)] // index form mirrors the textbook recurrence
-pub fn cholesky_in_place(a: &mut DenseMatrix, n: usize) -> bool {
+/// In-place `L D L^T` factorisation of the symmetric leading `n x n` block of `a` (only the
+/// lower triangle is read): the strictly lower triangle of `a` becomes the unit lower
+/// triangular `L`, the diagonal becomes `D`, and `inv_d[j] = 1 / D_j`. Returns false if `A`
+/// is not positive definite (some `D_j <= 0`) or not finite (then `a` is partly
+/// overwritten).
+///
+/// No square roots, one division per column, and none in [`ldlt_solve`] (they sat on the
+/// critical path of a Cholesky solve). Right-looking: once column `j` is known it is
+/// subtracted from the trailing lower triangle row by row over contiguous memory, so the
+/// updates are independent of one another.
+pub fn ldlt_in_place(a: &mut DenseMatrix, n: usize, inv_d: &mut [f64; MAX_DENSE]) -> bool {
+    // `c[i] = L_ij D_j` of the current column.
+    let mut c = [0.0; MAX_DENSE];
     for j in 0..n {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= a[j][k] * a[j][k];
-        }
+        let d = a[j][j];
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
-        let ljj = d.sqrt();
-        a[j][j] = ljj;
+        let inv = 1.0 / d;
+        inv_d[j] = inv;
         for i in j + 1..n {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= a[i][k] * a[j][k];
+            c[i] = a[i][j];
+            a[i][j] *= inv;
+        }
+        for i in j + 1..n {
+            let lij = a[i][j];
+            for (x, &ck) in a[i][j + 1..=i].iter_mut().zip(&c[j + 1..=i]) {
+                *x -= lij * ck;
             }
-            a[i][j] = s / ljj;
         }
     }
     true
 }
 
-/// Solves `L L^T x = b` in place for the first `n` entries of `b`, with `L` from
-/// [`cholesky_in_place`].
-#[allow(clippy::needless_range_loop)]
-pub fn cholesky_solve(l: &DenseMatrix, n: usize, b: &mut [f64; MAX_DENSE]) {
-    for i in 0..n {
+/// Solves `L D L^T x = b` in place for the first `n` entries of `b`, with `L` and `inv_d`
+/// from [`ldlt_in_place`]; multiplications only.
+pub fn ldlt_solve(l: &DenseMatrix, inv_d: &[f64; MAX_DENSE], n: usize, b: &mut [f64; MAX_DENSE]) {
+    for i in 1..n {
         let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * b[k];
+        for (lik, bk) in l[i][..i].iter().zip(&b[..i]) {
+            s -= lik * bk;
         }
-        b[i] = s / l[i][i];
+        b[i] = s;
     }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k][i] * b[k];
+    for (x, inv) in b[..n].iter_mut().zip(&inv_d[..n]) {
+        *x *= inv;
+    }
+    for k in (1..n).rev() {
+        let xk = b[k];
+        let (head, _) = b.split_at_mut(k);
+        for (x, lki) in head.iter_mut().zip(&l[k][..k]) {
+            *x -= lki * xk;
         }
-        b[i] = s / l[i][i];
     }
 }
 
@@ -213,10 +223,11 @@ pub fn cholesky_solve(l: &DenseMatrix, n: usize, b: &mut [f64; MAX_DENSE]) {
 mod dense_tests {
     use super::*;
 
-    /// Cholesky solve against nalgebra's LU on a random SPD matrix; rejection of an
-    /// indefinite one.
+    /// `L D L^T` solve against nalgebra's LU on a random SPD matrix; the factors against
+    /// `A`; rejection of an indefinite and of a non-finite one.
     #[test]
-    fn cholesky_matches_lu_and_rejects_indefinite() {
+    #[allow(clippy::needless_range_loop)]
+    fn ldlt_matches_lu_and_rejects_indefinite() {
         let n = 9;
         let g = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 / 5.0 - 1.0);
         let spd = &g * g.transpose() + DMatrix::identity(n, n) * 0.3;
@@ -227,10 +238,28 @@ mod dense_tests {
                 a[i][j] = spd[(i, j)];
             }
         }
-        assert!(cholesky_in_place(&mut a, n));
+        let mut inv_d = [0.0; MAX_DENSE];
+        assert!(ldlt_in_place(&mut a, n, &mut inv_d));
+        // L D L^T reproduces A.
+        for i in 0..n {
+            for j in 0..=i {
+                let mut s = 0.0;
+                for k in 0..=j {
+                    let lik = if k == i { 1.0 } else { a[i][k] };
+                    let ljk = if k == j { 1.0 } else { a[j][k] };
+                    s += lik * a[k][k] * ljk;
+                }
+                assert!(
+                    (s - spd[(i, j)]).abs() < 1e-12,
+                    "A[{i}][{j}]: {s} vs {}",
+                    spd[(i, j)]
+                );
+            }
+            assert!((inv_d[i] * a[i][i] - 1.0).abs() < 1e-15);
+        }
         let mut x = [0.0; MAX_DENSE];
         x[..n].copy_from_slice(b.as_slice());
-        cholesky_solve(&a, n, &mut x);
+        ldlt_solve(&a, &inv_d, n, &mut x);
         let reference = spd.lu().solve(&b).expect("SPD matrix is invertible");
         for i in 0..n {
             assert!(
@@ -245,8 +274,13 @@ mod dense_tests {
         bad[1][0] = 2.0;
         bad[1][1] = 1.0;
         assert!(
-            !cholesky_in_place(&mut bad, 2),
+            !ldlt_in_place(&mut bad, 2, &mut inv_d),
             "[[1,2],[2,1]] is indefinite"
         );
+        let mut nan = [[0.0; MAX_DENSE]; MAX_DENSE];
+        nan[0][0] = 1.0;
+        nan[1][0] = f64::NAN;
+        nan[1][1] = 1.0;
+        assert!(!ldlt_in_place(&mut nan, 2, &mut inv_d), "NaN entry");
     }
 }

@@ -160,6 +160,12 @@ pub(crate) fn add_weighted_gram(
 /// block with identity; `None` if not positive definite or not finite.
 #[inline]
 pub(crate) fn solve_padded(a: &Matrix3<f64>, b: &Vector3<f64>, n: usize) -> Option<Vector3<f64>> {
+    if n == 1 {
+        // One virtual joint (the slider): a division.
+        let (m, r) = (a[(0, 0)], b[0]);
+        let x = r / m;
+        return (m > 0.0 && m.is_finite() && x.is_finite()).then(|| Vector3::new(x, 0.0, 0.0));
+    }
     let mut m = *a;
     let mut r = *b;
     for i in n..3 {
@@ -229,6 +235,21 @@ mod tests {
         let mut s = Matrix3::identity();
         s[(1, 1)] = -1.0;
         assert!(solve_padded(&s, &Vector3::new(1.0, 1.0, 1.0), 2).is_none());
+        // One joint: a positive, finite mass only, and a finite answer.
+        for (m, r) in [
+            (-1.0, 1.0),
+            (0.0, 1.0),
+            (f64::NAN, 1.0),
+            (2.0, f64::NAN),
+            (1e-300, 1e300),
+        ] {
+            let mut a = Matrix3::identity();
+            a[(0, 0)] = m;
+            assert!(
+                solve_padded(&a, &Vector3::new(r, 0.0, 0.0), 1).is_none(),
+                "{m} {r}"
+            );
+        }
     }
 
     #[test]

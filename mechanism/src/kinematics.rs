@@ -261,6 +261,7 @@ impl Evaluator {
         let robot = &**mech.robot();
         let nq = mech.nq;
         let ne = nq + mech.n_ext;
+        let nc = mech.rows.len();
         let with_bias = rddot.is_some();
 
         // Robot kinematics.
@@ -427,12 +428,21 @@ impl Evaluator {
                     self.bias[i] = 0.0;
                 }
                 RowCoord::Component { vector, axis } => {
-                    let vj = &self.vec_jac[*vector];
+                    let vj = self.vec_jac[*vector].as_slice();
+                    let jc = self.jc.as_mut_slice();
                     let mut zd = self.vec_explicit[*vector][*axis];
-                    for col in columns(self.vec_cols[*vector], nq, ne) {
-                        let j = vj[(*axis, col)];
-                        self.jc[(i, col)] = j;
-                        zd += j * qdot(qd, qdc, nq, col);
+                    // Robot columns, then virtual ones (column-major storage, no iterator chain).
+                    let (robot_cols, ext_cols) = self.vec_cols[*vector];
+                    for (cols, v) in [(0..nq, qd), (nq..ne, qdc)]
+                        .into_iter()
+                        .zip([robot_cols, ext_cols])
+                        .filter_map(|(x, used)| used.then_some(x))
+                    {
+                        for (col, &vel) in cols.zip(v) {
+                            let j = vj[3 * col + *axis];
+                            jc[col * nc + i] = j;
+                            zd += j * vel;
+                        }
                     }
                     self.z[i] = self.vec_val[*vector][*axis];
                     self.zdot[i] = zd;
@@ -457,10 +467,20 @@ impl Evaluator {
                     let vj = &self.vec_jac[*vector];
                     let ye = &self.vec_explicit[*vector];
                     let mut zd = u.dot(ye);
-                    for col in columns(self.vec_cols[*vector], nq, ne) {
-                        let j = u.x * vj[(0, col)] + u.y * vj[(1, col)] + u.z * vj[(2, col)];
-                        self.jc[(i, col)] = j;
-                        zd += j * qdot(qd, qdc, nq, col);
+                    let vj = vj.as_slice();
+                    let jc = self.jc.as_mut_slice();
+                    let (robot_cols, ext_cols) = self.vec_cols[*vector];
+                    for (cols, v) in [(0..nq, qd), (nq..ne, qdc)]
+                        .into_iter()
+                        .zip([robot_cols, ext_cols])
+                        .filter_map(|(x, used)| used.then_some(x))
+                    {
+                        for (col, &vel) in cols.zip(v) {
+                            let c = &vj[3 * col..3 * col + 3];
+                            let j = u.x * c[0] + u.y * c[1] + u.z * c[2];
+                            jc[col * nc + i] = j;
+                            zd += j * vel;
+                        }
                     }
                     self.zdot[i] = zd;
                     if with_bias {
@@ -532,11 +552,6 @@ fn columns((robot, ext): (bool, bool), nq: usize, ne: usize) -> impl Iterator<It
     let a = if robot { 0..nq } else { 0..0 };
     let b = if ext { nq..ne } else { ne..ne };
     a.chain(b)
-}
-
-#[inline]
-fn qdot(qd: &[f64], qdc: &[f64], nq: usize, col: usize) -> f64 {
-    if col < nq { qd[col] } else { qdc[col - nq] }
 }
 
 #[inline]

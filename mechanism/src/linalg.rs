@@ -174,6 +174,24 @@ pub type DenseMatrix = [[f64; MAX_DENSE]; MAX_DENSE];
 /// subtracted from the trailing lower triangle row by row over contiguous memory, so the
 /// updates are independent of one another.
 pub fn ldlt_in_place(a: &mut DenseMatrix, n: usize, inv_d: &mut [f64; MAX_DENSE]) -> bool {
+    // One copy per dimension, so that every loop has constant bounds and unrolls.
+    macro_rules! by_dim {
+        ($($k:literal)*) => {
+            match n {
+                $($k => ldlt_dim::<$k>(a, inv_d),)*
+                _ => ldlt_body(a, n, inv_d),
+            }
+        };
+    }
+    by_dim!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15)
+}
+
+fn ldlt_dim<const N: usize>(a: &mut DenseMatrix, inv_d: &mut [f64; MAX_DENSE]) -> bool {
+    ldlt_body(a, N, inv_d)
+}
+
+#[inline(always)]
+fn ldlt_body(a: &mut DenseMatrix, n: usize, inv_d: &mut [f64; MAX_DENSE]) -> bool {
     // `c[i] = L_ij D_j` of the current column.
     let mut c = [0.0; MAX_DENSE];
     for j in 0..n {
@@ -200,6 +218,27 @@ pub fn ldlt_in_place(a: &mut DenseMatrix, n: usize, inv_d: &mut [f64; MAX_DENSE]
 /// Solves `L D L^T x = b` in place for the first `n` entries of `b`, with `L` and `inv_d`
 /// from [`ldlt_in_place`]; multiplications only.
 pub fn ldlt_solve(l: &DenseMatrix, inv_d: &[f64; MAX_DENSE], n: usize, b: &mut [f64; MAX_DENSE]) {
+    macro_rules! by_dim {
+        ($($k:literal)*) => {
+            match n {
+                $($k => ldlt_solve_dim::<$k>(l, inv_d, b),)*
+                _ => ldlt_solve_body(l, inv_d, n, b),
+            }
+        };
+    }
+    by_dim!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15)
+}
+
+fn ldlt_solve_dim<const N: usize>(
+    l: &DenseMatrix,
+    inv_d: &[f64; MAX_DENSE],
+    b: &mut [f64; MAX_DENSE],
+) {
+    ldlt_solve_body(l, inv_d, N, b)
+}
+
+#[inline(always)]
+fn ldlt_solve_body(l: &DenseMatrix, inv_d: &[f64; MAX_DENSE], n: usize, b: &mut [f64; MAX_DENSE]) {
     for i in 1..n {
         let mut s = b[i];
         for (lik, bk) in l[i][..i].iter().zip(&b[..i]) {

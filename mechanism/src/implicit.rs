@@ -189,9 +189,8 @@ impl Controller {
                     acc[j] -= damping[j] * qd[j] + coulomb(friction[j], qd[j], vf);
                 }
             }
-            for i in 0..nq {
-                l[i][..=i].copy_from_slice(&m[i][..=i]);
-            }
+            // Whole fixed-size rows: inline moves, no `memcpy` calls for short slices.
+            l[..nq].copy_from_slice(&m[..nq]);
             if !ldlt_in_place(l, nq, inv_dm) {
                 return Err(TickError::NonFiniteOutput);
             }
@@ -235,15 +234,13 @@ impl Controller {
         qde[nq..ne].copy_from_slice(&qdc[..n]);
 
         // A = M_e (lower triangle), block diagonal.
-        for e in 0..nq {
-            a[e][..=e].copy_from_slice(&m[e][..=e]);
-        }
+        a[..nq].copy_from_slice(&m[..nq]);
         for e in 0..n {
-            let row = &mut a[nq + e];
-            row[..nq].fill(0.0);
+            let mut row = [0.0; MAX_DENSE];
             for f in 0..=e {
                 row[nq + f] = m_c[(e, f)];
             }
+            a[nq + e] = row;
         }
 
         // b = f_s(ẑ) + f_d(ẑdot) + T K' J qd̂_e, W = C' + T K'; A = M_e + T J^T W J; rhs = J^T b.

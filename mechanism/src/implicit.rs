@@ -220,8 +220,8 @@ impl Controller {
             .evaluate(&qh[..nq], &qdh[..nq], &qc[..n], &qdc[..n], r);
         let z = self.eval.z();
         let zd = self.eval.zdot();
-        // `J` row by row (the evaluator's is column-major).
-        {
+        // `J` row by row (the evaluator's is column-major; a mechanism has at least one row).
+        if nc > 0 {
             let js = self.eval.jacobian().as_slice();
             for (col, column) in js.chunks_exact(nc).take(ne).enumerate() {
                 for (row, &x) in jr.iter_mut().zip(column) {
@@ -392,7 +392,7 @@ fn coulomb(f: f64, qd: f64, vf: f64) -> f64 {
 /// ([`crate::law`]) in dynamic-size nalgebra matrices: the prediction with gravity and
 /// `C qd` from separate dynamics calls and an LU solve, and the step in its push-through
 /// form `τ_e = -J^T (I + T W Λ^-1)^-1 b`, `Λ^-1 = J M_e^-1 J^T` (an `n_c x n_c` system
-/// instead of the tick's `n_e x n_e` Cholesky), the forces `F = (I + T W Λ^-1)^-1 b`.
+/// instead of the tick's `n_e x n_e` `L D L^T`), the forces `F = (I + T W Λ^-1)^-1 b`.
 /// Random states, references and periods tick after tick, on every preset, with and
 /// without the disturbance estimate, friction in the model and its compensation, an
 /// inertia-model error, and without delay; all within 1e-9 relative.

@@ -20,6 +20,7 @@ use crate::kinematics::{Evaluator, Reference};
 use crate::law::{Law, LawError, LawKind};
 use crate::linalg::ConditionWorkspace;
 use crate::mechanism::{ExtensionDef, MAX_EXT, MAX_JOINTS, MAX_SPRINGS, Mechanism, RowCoord};
+use crate::velocity_filter::VelocityFilter;
 
 /// Everything one tick computed, in fixed-capacity arrays (copy it into telemetry as is).
 /// Only the first `n_joints` / `n_springs` / `n_ext` entries are meaningful.
@@ -130,6 +131,8 @@ pub struct Controller {
     pub(crate) tau_flight: [f64; MAX_JOINTS],
     /// The implicit law's disturbance estimate (`implicit.rs`).
     pub(crate) observer: crate::implicit::DisturbanceObserver,
+    /// Low-pass on the measured velocity ([`Law::velocity_filter_hz`]).
+    vfilter: VelocityFilter,
 }
 
 fn check_len(input: TickInput, x: &[f64], n: usize) -> Result<(), TickError> {
@@ -174,6 +177,7 @@ impl Controller {
             law: Law::EXPLICIT,
             tau_flight: [0.0; MAX_JOINTS],
             observer: Default::default(),
+            vfilter: VelocityFilter::default(),
             mech,
         };
         ctl.set_gains(gains)?;
@@ -205,6 +209,7 @@ impl Controller {
     pub fn set_law(&mut self, law: Law) -> Result<(), LawError> {
         law.validate()?;
         self.law = law;
+        self.vfilter = VelocityFilter::new(law.velocity_filter_hz);
         Ok(())
     }
 
@@ -293,6 +298,7 @@ impl Controller {
         let r = self.resolve_reference(reference);
         self.initialize_extension(q, qd, &r)?;
         self.observer.reset();
+        self.vfilter.reset(qd);
         self.activated = true;
         self.start_torque(q, qd, &r)
     }
@@ -400,12 +406,17 @@ impl Controller {
             return Err(TickError::NotActivated);
         }
         let r = self.resolve_reference(reference);
+        // The law sees the filtered velocity (the measured one with the filter off); the
+        // filter keeps it only if the tick succeeds.
+        let filtered = self.vfilter.peek(qd, dt);
+        let qd = &filtered[..qd.len()];
         if self.law.kind == LawKind::Implicit {
             let predict = self.law.delay_samples > 0;
             self.implicit_step(q, qd, &r, t, dt, predict)?;
             let nq = self.mech.nq;
             let tau = self.out.tau;
             self.tau_flight[..nq].copy_from_slice(&tau[..nq]);
+            self.vfilter.commit(&filtered);
             return Ok(&self.out);
         }
         let (qc, qdc) = (self.ext_q, self.ext_qd);
@@ -443,7 +454,15 @@ impl Controller {
         let nq = self.mech.nq;
         let tau = self.out.tau;
         self.tau_flight[..nq].copy_from_slice(&tau[..nq]);
+        self.vfilter.commit(&filtered);
         Ok(&self.out)
+    }
+
+    /// The joint velocity the law used at the last successful `tick` (dim `nq`, rad/s): the
+    /// measured one through the velocity filter ([`Law::velocity_filter_hz`]; the measured
+    /// one itself with the filter off), or the activation velocity before the first tick.
+    pub fn filtered_velocity(&self) -> &[f64] {
+        &self.vfilter.state()[..self.mech.nq]
     }
 
     /// Continuous-form evaluation at an explicit extended state: robot `(q, qd)` (dim `nq`)

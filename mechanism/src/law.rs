@@ -133,6 +133,10 @@ pub struct Law {
     /// one is used where none has been measured yet: for the torque held over the first
     /// period after activation (and the virtual joints' step over it).
     pub nominal_period_s: f64,
+    /// Cut-off of the first-order low-pass on the measured joint velocity the law is given,
+    /// Hz (>= 0; 0: off, the default): [`crate::velocity_filter`]. Every use of the velocity
+    /// (prediction, disturbance estimate, the law) sees the filtered one. Reset on activation.
+    pub velocity_filter_hz: f64,
 }
 
 impl Default for Law {
@@ -171,6 +175,9 @@ pub enum LawError {
         "law.disturbance_limit = {0} must be in (0, 1] (a fraction of each joint's effort limit)"
     )]
     DisturbanceLimit(f64),
+    /// `velocity_filter_hz` must be finite and >= 0.
+    #[error("law.velocity_filter_hz = {0} Hz must be finite and >= 0 (0: no velocity filter)")]
+    VelocityFilter(f64),
     /// Friction compensation is only part of the implicit law.
     #[error(
         "law.friction_compensation = {0}: only the implicit law compensates friction (set it to 0 for the explicit law)"
@@ -191,6 +198,7 @@ impl Law {
         disturbance_observer_s: 0.0,
         disturbance_limit: DISTURBANCE_LIMIT,
         nominal_period_s: 1e-3,
+        velocity_filter_hz: 0.0,
     };
 
     /// The implicit law compensating `delay_samples` (0 or 1) samples of delay, with the
@@ -211,6 +219,7 @@ impl Law {
             },
             disturbance_limit: DISTURBANCE_LIMIT,
             nominal_period_s: 1e-3,
+            velocity_filter_hz: 0.0,
         }
     }
 
@@ -255,6 +264,10 @@ impl Law {
         let b = self.disturbance_limit;
         if !(b.is_finite() && b > 0.0 && b <= 1.0) {
             return Err(LawError::DisturbanceLimit(b));
+        }
+        let f = self.velocity_filter_hz;
+        if !(f.is_finite() && f >= 0.0) {
+            return Err(LawError::VelocityFilter(f));
         }
         if a > 0.0 && self.kind == LawKind::Explicit {
             return Err(LawError::CompensationNeedsImplicit(a));

@@ -28,6 +28,7 @@ pub mod pose;
 pub mod posture;
 pub mod presets;
 pub mod task;
+pub mod velocity_filter;
 
 pub use components::{Damper, DamperState, Inerter, Spring, SpringState, VirtualBody};
 pub use config::{GainsConfig, MechanismConfig, ReferenceSource};
@@ -42,3 +43,4 @@ pub use model_section::{FrictionModel, JointValues, ModelSection, ModelSectionEr
 pub use pose::{Linearization, PoseOptions, PoseSolution, PoseSolver};
 pub use posture::{PerJoint, PostureConfig, PostureTarget};
 pub use presets::{gain_preset, gain_preset_names, preset, preset_names};
+pub use velocity_filter::VelocityFilter;

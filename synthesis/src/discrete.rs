@@ -1,6 +1,7 @@
 //! The implemented sampled loop, exactly, at a linearised pose: the zero-order-hold plant,
 //! its delay, the controller's predictor and its law (explicit or implicit, see
 //! `trocar_mechanism::law`), the virtual joints integrated inside the controller, and an
+//! optional low-pass on the measured joint velocity in the controller and an
 //! optional torque low-pass in the robot's interface. Stability (spectral radius) and the
 //! discrete L2 gain (frequency sweep on the unit circle) of that loop, at the nominal model
 //! and over inertia-model errors and extra delays.
@@ -11,7 +12,11 @@
 //! free modes, not as instability.
 //!
 //! One period of the loop, state
-//! `s_k = [dq, dqd, dq_c, dqd_c, τ_{k-1}, .., τ_{k-H}, τ_f, w]`:
+//! `s_k = [dq, dqd, dq_c, dqd_c, τ_{k-1}, .., τ_{k-H}, τ_f, v_f, w]`:
+//! 0. with the velocity low-pass ([`LoopSpec::velocity_filter_hz`] > 0) the controller
+//!    first filters the measured velocity, `v_m = v_f + α (dqd - v_f)` (kept as `v_f`),
+//!    `α = 1 - exp(-2π f_c T)`, and uses `v_m` wherever step 1 says `dqd`
+//!    (`trocar_mechanism::velocity_filter`); the plant moves with the true `dqd`;
 //! 1. the controller computes `τ_k` from the measured `(dq, dqd)`, its virtual joints and
 //!    (implicit law with one sample of delay) the torque it sent last, `τ_{k-1}`, which it
 //!    believes the plant applies now; it advances its virtual joints by one period. With
@@ -60,6 +65,10 @@ pub struct LoopSpec {
     /// Time constant of the law's disturbance estimate, s (`Law::disturbance_observer_s`;
     /// 0: none). Only the implicit law with one sample of delay runs it.
     pub observer_s: f64,
+    /// Cut-off of the controller's low-pass on the measured joint velocity, Hz
+    /// (`Law::velocity_filter_hz`; 0: none): `v_f ← v_f + α (qd - v_f)`, `α = 1 -
+    /// exp(-2π f_c T)` at this loop's period, one state per robot joint.
+    pub velocity_filter_hz: f64,
 }
 
 impl LoopSpec {
@@ -82,6 +91,7 @@ impl LoopSpec {
             inertia_scale: law.inertia_scale,
             lowpass: None,
             observer_s: law.observer_time_constant(),
+            velocity_filter_hz: law.velocity_filter_hz,
         }
     }
 
@@ -130,6 +140,14 @@ impl LoopSpec {
                 "must be finite and >= 0",
             );
         }
+        let f = self.velocity_filter_hz;
+        if !(f.is_finite() && f >= 0.0) {
+            return bad(
+                "velocity_filter_hz",
+                format!("{f}"),
+                "must be finite and >= 0",
+            );
+        }
         Ok(())
     }
 
@@ -140,6 +158,11 @@ impl LoopSpec {
     /// Whether the loop runs the disturbance estimate.
     pub fn observes(&self) -> bool {
         self.predicts() && self.observer_s > 0.0
+    }
+
+    /// Whether the controller filters the measured velocity.
+    pub fn filters_velocity(&self) -> bool {
+        self.velocity_filter_hz > 0.0
     }
 
     /// One line, e.g. `"implicit law, 1000 Hz, plant delay 1 (law compensates 1), inertia x1"`.
@@ -166,6 +189,12 @@ impl LoopSpec {
                 self.observer_s * 1e3
             ));
         }
+        if self.filters_velocity() {
+            s.push_str(&format!(
+                ", velocity low-pass {:.0} Hz",
+                self.velocity_filter_hz
+            ));
+        }
         s
     }
 }
@@ -187,6 +216,9 @@ pub struct LoopMatrices {
     /// The disturbance estimate the controller uses in the period of a state, `d̂ = E s`
     /// (`n_robot x n_s`); `None` without the estimate.
     pub estimate: Option<DMatrix<f64>>,
+    /// Where the velocity filter's state `v_f` (dim `n_robot`, rad/s: the velocity the
+    /// controller used at the previous period) starts in the state; `None` without the filter.
+    pub velocity_filter_at: Option<usize>,
 }
 
 /// A linearised pose with what the loop model needs beyond [`LinearizedPose`].
@@ -321,8 +353,12 @@ pub fn loop_matrices(
     let (iq, iv, iqc, ivc, ih) = (0, nq, 2 * nq, 2 * nq + nx, 2 * nq + 2 * nx);
     let il = ih + hist * nq;
     let observes = spec.observes();
-    let id = il + lp_dim;
-    let ns = il + lp_dim + if observes { nq } else { 0 };
+    let filters = spec.filters_velocity();
+    let iv_f = il + lp_dim;
+    let vf_dim = if filters { nq } else { 0 };
+    let alpha_v = trocar_mechanism::velocity_filter::filter_gain(spec.velocity_filter_hz, t);
+    let id = iv_f + vf_dim;
+    let ns = id + if observes { nq } else { 0 };
     let beta = t / (spec.observer_s + t);
     let m_beta = &mp * (spec.inertia_scale * beta / t);
 
@@ -336,19 +372,28 @@ pub fn loop_matrices(
         let qc = s.rows(iqc, nx).into_owned();
         let vc = s.rows(ivc, nx).into_owned();
         let mut out = DVector::zeros(ns);
+        // The velocity the controller sees: `v_f + α (dqd - v_f)`, kept as the filter's state.
+        let vm = if filters {
+            let f = s.rows(iv_f, nq).into_owned();
+            let vm = &f + (&v - &f) * alpha_v;
+            out.rows_mut(iv_f, nq).copy_from(&vm);
+            vm
+        } else {
+            v.clone()
+        };
         // Disturbance estimate of this period, `d̂ = w + β ρM dqd / T`, and `ρM^-1 d̂`.
         let d = if observes {
-            s.rows(id, nq).into_owned() + &m_beta * &v
+            s.rows(id, nq).into_owned() + &m_beta * &vm
         } else {
             DVector::zeros(nq)
         };
         let ud = &model_inv * &d;
         let (qh, vh) = if predicts {
             let tau_prev = s.rows(ih, nq).into_owned();
-            let acc = &model_inv * (tau_prev - &dj * &v) + &ud;
-            (&q + &v * t + &acc * (0.5 * t * t), &v + &acc * t)
+            let acc = &model_inv * (tau_prev - &dj * &vm) + &ud;
+            (&q + &vm * t + &acc * (0.5 * t * t), &vm + &acc * t)
         } else {
-            (q.clone(), v.clone())
+            (q.clone(), vm.clone())
         };
         if observes {
             out.rows_mut(id, nq).copy_from(&(&d - &m_beta * &vh));
@@ -431,11 +476,19 @@ pub fn loop_matrices(
         ce,
         free_modes: 2 * (ne - rank.min(ne)),
         observer_at: observes.then_some(id),
+        velocity_filter_at: filters.then_some(iv_f),
         estimate: observes.then(|| {
             let mut e = DMatrix::zeros(nq, ns);
             e.view_mut((0, id), (nq, nq))
                 .copy_from(&DMatrix::identity(nq, nq));
-            e.view_mut((0, iv), (nq, nq)).copy_from(&m_beta);
+            // `d̂ = w + β ρM v_m / T` with the velocity the controller sees,
+            // `v_m = α dqd + (1 - α) v_f` (`v_m = dqd` without the filter).
+            e.view_mut((0, iv), (nq, nq))
+                .copy_from(&(&m_beta * alpha_v));
+            if filters {
+                e.view_mut((0, iv_f), (nq, nq))
+                    .copy_from(&(&m_beta * (1.0 - alpha_v)));
+            }
             e
         }),
     })
@@ -682,6 +735,7 @@ mod tests {
             inertia_scale: rho,
             lowpass: None,
             observer_s: 0.0,
+            velocity_filter_hz: 0.0,
         };
         let c = a * m / t;
         let lm = loop_matrices(&lp, &[0.0], &[c], 1.0, &spec).unwrap();

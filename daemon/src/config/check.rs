@@ -50,6 +50,7 @@ impl DaemonConfig {
                 trocar_mechanism::LawError::DisturbanceObserver(_) => {
                     "controller.disturbance_observer_s"
                 }
+                trocar_mechanism::LawError::VelocityFilter(_) => "controller.velocity_filter_hz",
                 _ => "controller.inertia_scale",
             };
             invalid(key, e.to_string())

@@ -82,7 +82,18 @@ pub struct ControllerSection {
     /// Time constant of the implicit law's disturbance estimate, s (>= 0; 0: off;
     /// `trocar_mechanism::Law::disturbance_observer_s`, default 0.01).
     pub disturbance_observer_s: f64,
+    /// Cut-off of the first-order low-pass on the measured joint velocity every controller
+    /// is given, Hz (>= 0; 0: off; [`DEFAULT_VELOCITY_FILTER_HZ`] by default;
+    /// `trocar_mechanism::velocity_filter`). The gate certifies the loop with it.
+    pub velocity_filter_hz: f64,
 }
+
+/// Default of `[controller] velocity_filter_hz`, Hz (lag `1 / (2π f_c)` = 5.3 ms): the
+/// highest cut-off tried (30, 35, 40, 45, 50, 70, 100, 150, 200, 300 Hz) with which the
+/// `franka` preset's differenced 10 µrad encoder no longer drives the paper's Table 1 gains
+/// at 1 kHz into the 1000 N·m/s torque-rate limit (0–6 limited ticks in 10 s against
+/// 66–2594 from 40 Hz up; `docs/daemon.md`).
+pub const DEFAULT_VELOCITY_FILTER_HZ: f64 = 30.0;
 
 impl Default for ControllerSection {
     fn default() -> Self {
@@ -95,6 +106,7 @@ impl Default for ControllerSection {
             law: LawKind::Implicit,
             inertia_scale: 1.0,
             disturbance_observer_s: Law::implicit(1).disturbance_observer_s,
+            velocity_filter_hz: DEFAULT_VELOCITY_FILTER_HZ,
         }
     }
 }
@@ -102,12 +114,13 @@ impl Default for ControllerSection {
 impl ControllerSection {
     /// The control law every controller of the daemon runs at `rate_hz` (Hz): one sample of
     /// delay (the answer to state `k` is held over `[t_(k+1), t_(k+2))`, as on a Franka and
-    /// with the plant's `delay = "one_sample"`), the configured inertia scale and
-    /// disturbance estimate (the implicit law's; the explicit law has none).
+    /// with the plant's `delay = "one_sample"`), the configured inertia scale, disturbance
+    /// estimate (the implicit law's; the explicit law has none) and velocity filter.
     pub fn law_at(&self, rate_hz: f64) -> Law {
         Law {
             inertia_scale: self.inertia_scale,
             disturbance_observer_s: self.disturbance_observer_s,
+            velocity_filter_hz: self.velocity_filter_hz,
             ..Law::of_kind(self.law)
         }
         .at_rate(rate_hz)

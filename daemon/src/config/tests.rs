@@ -215,3 +215,23 @@ fn model_section_beside_the_urdf() {
     let e = parse("model = 3").unwrap_err();
     assert!(e.to_string().contains("URDF path"), "{e}");
 }
+
+#[test]
+fn velocity_filter_defaults_on_is_configurable_and_checked() {
+    let c = parse("model = \"r\"").unwrap();
+    assert_eq!(c.controller.velocity_filter_hz, DEFAULT_VELOCITY_FILTER_HZ);
+    assert_eq!(
+        c.controller.law_at(c.rate_hz).velocity_filter_hz,
+        DEFAULT_VELOCITY_FILTER_HZ
+    );
+    let off = parse("model = \"r\"\n[controller]\nvelocity_filter_hz = 0.0").unwrap();
+    assert_eq!(off.law().velocity_filter_hz, 0.0);
+    for bad in ["-5.0", "nan", "inf"] {
+        let e = parse(&format!(
+            "model = \"r\"\n[controller]\nvelocity_filter_hz = {bad}"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("controller.velocity_filter_hz"), "{bad}: {e}");
+    }
+}

@@ -234,8 +234,13 @@ pub(crate) struct Monitor {
     /// Windows of the paid energy (J) and the squared largest joint acceleration.
     paid: Window,
     accel: Window,
-    /// The last checked tick's joint velocities (rad/s), if it is the one before this.
-    qd_prev: Option<[f64; MAX_JOINTS]>,
+    /// The joint velocities of the last checked ticks in a row (rad/s), newest first:
+    /// the first `seen` are valid.
+    qd_prev: [[f64; MAX_JOINTS]; 3],
+    seen: usize,
+    /// The last judged windowed RMS of the joint acceleration, rad/s² (0 before one).
+    #[cfg_attr(not(test), allow(dead_code))]
+    last_acceleration: f64,
     /// Breaches since start.
     pub breaches: u64,
     /// The last breach.
@@ -275,7 +280,9 @@ impl Monitor {
             limited_share: 0.0,
             paid: Window::new(),
             accel: Window::new(),
-            qd_prev: None,
+            qd_prev: [[0.0; MAX_JOINTS]; 3],
+            seen: 0,
+            last_acceleration: 0.0,
             breaches: 0,
             last: None,
         }
@@ -303,9 +310,15 @@ impl Monitor {
         self.forget_state();
     }
 
+    /// The windowed RMS of the joint acceleration at the last tick that judged it, rad/s².
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub fn last_acceleration(&self) -> f64 {
+        self.last_acceleration
+    }
+
     /// Forgets the last joint velocities (a stale sample or an unchecked tick before).
     pub fn forget_state(&mut self) {
-        self.qd_prev = None;
+        self.seen = 0;
         self.accel.clear();
     }
 
@@ -340,26 +353,37 @@ impl Monitor {
 impl Monitor {
     /// This tick's RMS over the last `ticks` ticks of the largest joint acceleration
     /// (rad/s², a non-finite one counts as 0) and the joint of this tick's largest; `None`
-    /// without a previous tick.
+    /// until three checked ticks precede this one.
+    ///
+    /// The acceleration is that of the velocity smoothed over three samples,
+    /// `v̄_k = (q̇_k + 2 q̇_(k-1) + q̇_(k-2)) / 4` (gain `cos²(ωT/2)`: 1 at rest, 0.77 at
+    /// 160 Hz and 1 kHz, 0 at the Nyquist frequency), so `|v̄_k - v̄_(k-1)| / T =
+    /// |q̇_k + q̇_(k-1) - q̇_(k-2) - q̇_(k-3)| / (4 T)`. A differenced encoder's quantisation
+    /// noise lies mostly near the Nyquist frequency: its RMS through this is a quarter of
+    /// that of the raw difference (for independent errors `e`, the second difference has
+    /// the power of `(2 - 2 cos ωT)²`, 6 on average, here `sin⁴ ωT`, 3/8), while a motion
+    /// or an oscillation well below 500 Hz keeps most of its amplitude, one sample later.
     fn acceleration(&mut self, o: &Observed<'_>, ticks: usize) -> Option<(f64, usize)> {
         let n = o.qd.len().min(MAX_JOINTS);
-        let prev = self.qd_prev.replace({
-            let mut v = [0.0; MAX_JOINTS];
-            v[..n].copy_from_slice(&o.qd[..n]);
-            v
-        })?;
-        if o.dt.is_nan() || o.dt <= 0.0 {
+        let mut now = [0.0; MAX_JOINTS];
+        now[..n].copy_from_slice(&o.qd[..n]);
+        let prev = self.qd_prev;
+        let seen = self.seen;
+        self.qd_prev = [now, prev[0], prev[1]];
+        self.seen = (seen + 1).min(3);
+        if seen < 3 || o.dt.is_nan() || o.dt <= 0.0 {
             return None;
         }
         let (mut largest, mut joint) = (0.0f64, 0usize);
-        for (i, (v, p)) in o.qd[..n].iter().zip(&prev).enumerate() {
-            let a = (v - p).abs() / o.dt;
+        for i in 0..n {
+            let a = (now[i] + prev[0][i] - prev[1][i] - prev[2][i]).abs() / (4.0 * o.dt);
             if a > largest {
                 (largest, joint) = (a, i);
             }
         }
         let (sum, m) = self.accel.push(largest * largest, ticks);
-        Some(((sum / m as f64).sqrt(), joint))
+        self.last_acceleration = (sum / m as f64).sqrt();
+        Some((self.last_acceleration, joint))
     }
 }
 

@@ -117,8 +117,9 @@ fn observed<'a>(q: &'a [f64], qd: &'a [f64], dt: f64, check: bool) -> Observed<'
 
 #[test]
 fn joint_acceleration_is_the_windowed_rms_of_the_largest_joint_and_breaches_by_name() {
-    // Brute force: the RMS over the last 5 ticks of max_i |Δq̇_i| / T, recomputed from the
-    // whole velocity history, against the monitor's breach value, for a 160 Hz oscillation
+    // Brute force: the RMS over the last 5 ticks of max_i |Δv̄_i| / T, v̄ the velocity
+    // smoothed as (q̇_k + 2 q̇_(k-1) + q̇_(k-2)) / 4, recomputed from the whole velocity
+    // history, against the monitor's breach value, for a 160 Hz oscillation
     // of joint 3 growing 20x per 100 ms beside a slow motion of joint 1. The first breach
     // must come at the first tick whose brute-force RMS exceeds 8 rad/s².
     let section = MonitorSection::default();
@@ -138,10 +139,16 @@ fn joint_acceleration_is_the_windowed_rms_of_the_largest_joint_and_breaches_by_n
         qd[2] = 1e-4 * (20f64.ln() / 0.1 * time).exp() * (2.0 * PI * 160.0 * time).sin();
         history.push(qd);
         let b = m.check(&observed(&q, &qd, t, true), &model, &mut data);
-        if history.len() >= 2 {
-            let acc: Vec<f64> = history
-                .windows(2)
-                .map(|w| (0..7).fold(0.0f64, |a, i| a.max((w[1][i] - w[0][i]).abs() / t)))
+        if history.len() >= 4 {
+            let smooth = |k: usize, i: usize| {
+                (history[k][i] + 2.0 * history[k - 1][i] + history[k - 2][i]) / 4.0
+            };
+            let acc: Vec<f64> = (3..history.len())
+                .map(|k| {
+                    (0..7).fold(0.0f64, |a, i| {
+                        a.max((smooth(k, i) - smooth(k - 1, i)).abs() / t)
+                    })
+                })
                 .collect();
             let last: Vec<f64> = acc.iter().rev().take(5).copied().collect();
             let rms = (last.iter().map(|a| a * a).sum::<f64>() / last.len() as f64).sqrt();
@@ -165,9 +172,10 @@ fn joint_acceleration_is_the_windowed_rms_of_the_largest_joint_and_breaches_by_n
 
 #[test]
 fn joint_acceleration_skips_blends_with_the_hold_and_restarts_after_them() {
-    // A velocity step of 1 rad/s in one tick (1000 rad/s²) during a blend with the hold is
-    // not judged, nor is the step from the blend's last velocity to the first one after it;
-    // the same step in steady running is.
+    // A velocity step of 1 rad/s in one tick (1000 rad/s² raw, 250 rad/s² through the
+    // three-sample smoothing on its first tick) during a blend with the hold is not judged,
+    // nor is the step from the blend's last velocity to the first one after it (judging
+    // starts after three checked ticks); the same step in steady running is.
     let (mut m, model) = accel_monitor(MonitorSection::default());
     let mut data = Data::new(&model);
     let q = [0.0; 7];
@@ -180,20 +188,65 @@ fn joint_acceleration_skips_blends_with_the_hold_and_restarts_after_them() {
         m.check(&observed(&q, &fast, 1e-3, false), &model, &mut data)
             .is_none()
     );
-    assert!(
-        m.check(&observed(&q, &slow, 1e-3, true), &model, &mut data)
-            .is_none()
-    );
-    assert!(
-        m.check(&observed(&q, &slow, 1e-3, true), &model, &mut data)
-            .is_none()
-    );
+    for _ in 0..4 {
+        assert!(
+            m.check(&observed(&q, &slow, 1e-3, true), &model, &mut data)
+                .is_none()
+        );
+    }
     let b = m
         .check(&observed(&q, &fast, 1e-3, true), &model, &mut data)
         .expect("a step in running is judged");
     assert_eq!(b.bound, MonitorBound::JointAcceleration);
-    // RMS over the two ticks recorded since the blend: sqrt((0 + 1000²) / 2).
-    assert!((b.value - 1000.0 / 2f64.sqrt()).abs() < 1e-6, "{}", b.value);
+    // RMS over the two ticks judged since the blend: sqrt((0 + 250²) / 2).
+    assert!((b.value - 250.0 / 2f64.sqrt()).abs() < 1e-6, "{}", b.value);
+}
+
+#[test]
+fn a_differenced_encoder_alone_does_not_trip_the_acceleration_bound() {
+    // Slow motions of every joint (below 0.4 rad/s, 1.2 rad/s²) measured as a 1e-5 rad
+    // encoder differenced at 1 kHz (the `franka` preset's sensors): the raw difference's
+    // windowed RMS exceeds 8 rad/s² (brute force, below), the monitor's smoothed one stays
+    // under it for 3 s.
+    let (mut m, model) = accel_monitor(MonitorSection::default());
+    let mut data = Data::new(&model);
+    let (t, res) = (1e-3, 1e-5);
+    let quantised = |k: usize| -> [f64; 7] {
+        let time = k as f64 * t;
+        let mut q = [0.0; 7];
+        for (i, x) in q.iter_mut().enumerate() {
+            let w = 1.0 + 0.37 * i as f64;
+            let exact = 0.3 / w * (w * time + 0.5 * i as f64).sin();
+            *x = (exact / res).round() * res;
+        }
+        q
+    };
+    let (mut raw, mut raw_rms_max, mut largest) = (Vec::new(), 0.0f64, 0.0f64);
+    let mut prev_qd: Option<[f64; 7]> = None;
+    for k in 1..3000usize {
+        let (a, b) = (quantised(k - 1), quantised(k));
+        let mut qd = [0.0; 7];
+        for i in 0..7 {
+            qd[i] = (b[i] - a[i]) / t;
+        }
+        if let Some(p) = prev_qd {
+            raw.push((0..7).fold(0.0f64, |x, i| x.max((qd[i] - p[i]).abs() / t)));
+            let last: Vec<f64> = raw.iter().rev().take(5).copied().collect();
+            let rms = (last.iter().map(|a| a * a).sum::<f64>() / last.len() as f64).sqrt();
+            raw_rms_max = raw_rms_max.max(rms);
+        }
+        prev_qd = Some(qd);
+        let b = m.check(&observed(&b, &qd, t, true), &model, &mut data);
+        assert!(b.is_none(), "tick {k}: {b:?}");
+        if k > 10 {
+            largest = largest.max(m.last_acceleration());
+        }
+    }
+    assert!(raw_rms_max > 8.0, "raw difference: {raw_rms_max}");
+    assert!(largest > 0.5 && largest < 8.0, "smoothed: {largest}");
+    println!(
+        "differenced 10 µrad encoder: windowed RMS raw {raw_rms_max:.2}, smoothed {largest:.2} rad/s²"
+    );
 }
 
 #[test]

@@ -17,6 +17,15 @@
 
 use crate::mechanism::MAX_JOINTS;
 
+/// The cut-off `trocard` runs by default (`[controller] velocity_filter_hz`), Hz, and the one
+/// `trocar_synthesis::LoopCertifySpec::new` (`trocarctl gains check`, `synthesize`)
+/// certifies with: lag `1 / (2π f_c)` = 5.3 ms. Chosen from lockstep runs of the paper's
+/// Table 1 gains at 1 kHz against `trocar-sim --plant franka` (10 µrad encoder, velocity by
+/// differencing): 30 Hz is the highest cut-off tried (30–300 Hz) under which the 1000 N·m/s
+/// torque-rate limit no longer acts on more than a handful of ticks (`docs/daemon.md`).
+/// [`crate::law::Law`] itself defaults to no filter.
+pub const DEFAULT_CUTOFF_HZ: f64 = 30.0;
+
 /// Gain per period `α = 1 - exp(-2π f_c T)` of the filter at cut-off `cutoff_hz` (Hz, > 0)
 /// and period `period_s` (s, > 0); 1 (no filtering) for `cutoff_hz = 0`.
 pub fn filter_gain(cutoff_hz: f64, period_s: f64) -> f64 {

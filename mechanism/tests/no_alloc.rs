@@ -86,7 +86,11 @@ fn control_path_does_not_allocate() {
             })
             .collect();
         let other = GainSet::from_values(&mech, &k, &c, "test").unwrap();
-        for law in [Law::EXPLICIT, Law::implicit(1), Law::implicit(0)] {
+        let filtered = Law {
+            velocity_filter_hz: 30.0,
+            ..Law::implicit(1)
+        };
+        for law in [Law::EXPLICIT, Law::implicit(1), Law::implicit(0), filtered] {
             let mut ctl = Controller::with_law(mech.clone(), &gains, law).unwrap();
             let q0: Vec<f64> = centre.q_e.as_slice()[..7].to_vec();
             let mut q = q0.clone();

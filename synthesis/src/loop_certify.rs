@@ -37,10 +37,15 @@ pub struct LoopCertifySpec {
     pub map_scales: Vec<f64>,
     /// Extra plant delays of the margin map (columns), samples.
     pub map_extra_delays: Vec<usize>,
+    /// Cut-off of the controller's low-pass on the measured velocity, Hz (0: none;
+    /// `trocar_mechanism::Law::velocity_filter_hz`).
+    #[serde(default)]
+    pub velocity_filter_hz: f64,
 }
 
 impl LoopCertifySpec {
-    /// The defaults at `rate_hz` with `law`, `W1 = w1`.
+    /// The defaults at `rate_hz` with `law`, `W1 = w1`, and the daemon's default velocity
+    /// filter (`trocar_mechanism::velocity_filter::DEFAULT_CUTOFF_HZ`).
     pub fn new(rate_hz: f64, law: LawKind, w1: f64) -> Self {
         Self {
             rate_hz,
@@ -49,12 +54,17 @@ impl LoopCertifySpec {
             inertia_scales: vec![0.5, 0.75, 1.0, 1.25, 1.5],
             map_scales: vec![0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
             map_extra_delays: vec![0, 1],
+            velocity_filter_hz: trocar_mechanism::velocity_filter::DEFAULT_CUTOFF_HZ,
         }
     }
 
-    /// The nominal loop (the daemon's: one sample of delay, exact inertia).
+    /// The nominal loop (the daemon's: one sample of delay, exact inertia, this velocity
+    /// filter).
     pub fn loop_spec(&self) -> LoopSpec {
-        LoopSpec::daemon(self.law, self.rate_hz)
+        LoopSpec {
+            velocity_filter_hz: self.velocity_filter_hz,
+            ..LoopSpec::daemon(self.law, self.rate_hz)
+        }
     }
 }
 

@@ -93,7 +93,7 @@ pub struct ControllerSection {
 /// `franka` preset's differenced 10 µrad encoder no longer drives the paper's Table 1 gains
 /// at 1 kHz into the 1000 N·m/s torque-rate limit (0–6 limited ticks in 10 s against
 /// 66–2594 from 40 Hz up; `docs/daemon.md`).
-pub const DEFAULT_VELOCITY_FILTER_HZ: f64 = 30.0;
+pub const DEFAULT_VELOCITY_FILTER_HZ: f64 = trocar_mechanism::velocity_filter::DEFAULT_CUTOFF_HZ;
 
 impl Default for ControllerSection {
     fn default() -> Self {

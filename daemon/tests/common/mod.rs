@@ -128,8 +128,15 @@ pub fn step_config(rate_hz: f64, reference: ReferenceConfig) -> StepConfig {
     s
 }
 
+/// The law a `trocard` with a default `[controller]` runs at 1 kHz (the implicit law with
+/// its disturbance estimate and the velocity filter).
+pub fn daemon_default_law() -> Law {
+    trocar_daemon::config::ControllerSection::default().law_at(1000.0)
+}
+
 /// A controller for `mechanism` with `gains` (presets), built as the non-RT thread does,
-/// running the daemon's default law (implicit, one sample of delay compensated).
+/// running the daemon's default law (implicit, one sample of delay compensated, the
+/// velocity filter).
 pub fn prepared(
     model: &Arc<Model>,
     mechanism: &str,
@@ -142,7 +149,7 @@ pub fn prepared(
         model,
         mechanism,
         gains,
-        Law::default(),
+        daemon_default_law(),
         kind,
         mech_id,
         gain_id,

@@ -19,12 +19,17 @@ use crate::mechanism::MAX_JOINTS;
 
 /// The cut-off `trocard` runs by default (`[controller] velocity_filter_hz`), Hz, and the one
 /// `trocar_synthesis::LoopCertifySpec::new` (`trocarctl gains check`, `synthesize`)
-/// certifies with: lag `1 / (2π f_c)` = 5.3 ms. Chosen from lockstep runs of the paper's
-/// Table 1 gains at 1 kHz against `trocar-sim --plant franka` (10 µrad encoder, velocity by
-/// differencing): 30 Hz is the highest cut-off tried (30–300 Hz) under which the 1000 N·m/s
-/// torque-rate limit no longer acts on more than a handful of ticks (`docs/daemon.md`).
-/// [`crate::law::Law`] itself defaults to no filter.
-pub const DEFAULT_CUTOFF_HZ: f64 = 30.0;
+/// certifies with: none. A first-order lag that removes the torque-rate limiting a
+/// differenced 10 µrad encoder causes at 1 kHz (30 Hz, 5.3 ms) costs the loop its tolerance
+/// of lost and late answers, and one that keeps it (100 Hz) does not remove the limiting
+/// (`docs/daemon.md`); [`FRANKA_ENCODER_CUTOFF_HZ`] is set where the sensors need it.
+pub const DEFAULT_CUTOFF_HZ: f64 = 0.0;
+
+/// The cut-off `config/trocard-1khz.toml` runs, Hz (lag 5.3 ms): the highest tried (30–300
+/// Hz) under which the paper's Table 1 gains at 1 kHz against `trocar-sim --plant franka`
+/// (10 µrad encoder, velocity by differencing) no longer meet the 1000 N·m/s torque-rate
+/// limit on more than a handful of ticks.
+pub const FRANKA_ENCODER_CUTOFF_HZ: f64 = 30.0;
 
 /// Gain per period `α = 1 - exp(-2π f_c T)` of the filter at cut-off `cutoff_hz` (Hz, > 0)
 /// and period `period_s` (s, > 0); 1 (no filtering) for `cutoff_hz = 0`.

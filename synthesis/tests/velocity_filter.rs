@@ -20,8 +20,8 @@ use trocar_synthesis::*;
 mod common;
 use common::{loop_poses, model_start, setup, tip};
 
-/// The cut-off the daemon runs by default (`[controller] velocity_filter_hz`), Hz.
-const DAEMON_DEFAULT_HZ: f64 = 30.0;
+/// The cut-off `config/trocard-1khz.toml` runs, Hz.
+const DAEMON_DEFAULT_HZ: f64 = trocar_mechanism::velocity_filter::FRANKA_ENCODER_CUTOFF_HZ;
 
 fn with_filter(spec: LoopSpec, velocity_filter_hz: f64) -> LoopSpec {
     LoopSpec {

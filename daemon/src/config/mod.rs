@@ -88,11 +88,9 @@ pub struct ControllerSection {
     pub velocity_filter_hz: f64,
 }
 
-/// Default of `[controller] velocity_filter_hz`, Hz (lag `1 / (2π f_c)` = 5.3 ms): the
-/// highest cut-off tried (30, 35, 40, 45, 50, 70, 100, 150, 200, 300 Hz) with which the
-/// `franka` preset's differenced 10 µrad encoder no longer drives the paper's Table 1 gains
-/// at 1 kHz into the 1000 N·m/s torque-rate limit (0–6 limited ticks in 10 s against
-/// 66–2594 from 40 Hz up; `docs/daemon.md`).
+/// Default of `[controller] velocity_filter_hz`, Hz: off
+/// (`trocar_mechanism::velocity_filter::DEFAULT_CUTOFF_HZ`; `config/trocard-1khz.toml` sets
+/// 30 Hz for a differenced encoder: the trade-off in `docs/daemon.md`).
 pub const DEFAULT_VELOCITY_FILTER_HZ: f64 = trocar_mechanism::velocity_filter::DEFAULT_CUTOFF_HZ;
 
 impl Default for ControllerSection {

@@ -217,15 +217,16 @@ fn model_section_beside_the_urdf() {
 }
 
 #[test]
-fn velocity_filter_defaults_on_is_configurable_and_checked() {
+fn velocity_filter_defaults_off_is_configurable_and_checked() {
     let c = parse("model = \"r\"").unwrap();
     assert_eq!(c.controller.velocity_filter_hz, DEFAULT_VELOCITY_FILTER_HZ);
     assert_eq!(
         c.controller.law_at(c.rate_hz).velocity_filter_hz,
         DEFAULT_VELOCITY_FILTER_HZ
     );
-    let off = parse("model = \"r\"\n[controller]\nvelocity_filter_hz = 0.0").unwrap();
-    assert_eq!(off.law().velocity_filter_hz, 0.0);
+    assert_eq!(DEFAULT_VELOCITY_FILTER_HZ, 0.0);
+    let on = parse("model = \"r\"\n[controller]\nvelocity_filter_hz = 30.0").unwrap();
+    assert_eq!(on.law().velocity_filter_hz, 30.0);
     for bad in ["-5.0", "nan", "inf"] {
         let e = parse(&format!(
             "model = \"r\"\n[controller]\nvelocity_filter_hz = {bad}"

@@ -129,14 +129,13 @@ pub fn step_config(rate_hz: f64, reference: ReferenceConfig) -> StepConfig {
 }
 
 /// The law a `trocard` with a default `[controller]` runs at 1 kHz (the implicit law with
-/// its disturbance estimate and the velocity filter).
+/// its disturbance estimate and the default velocity filter).
 pub fn daemon_default_law() -> Law {
     trocar_daemon::config::ControllerSection::default().law_at(1000.0)
 }
 
 /// A controller for `mechanism` with `gains` (presets), built as the non-RT thread does,
-/// running the daemon's default law (implicit, one sample of delay compensated, the
-/// velocity filter).
+/// running the daemon's default law (implicit, one sample of delay compensated).
 pub fn prepared(
     model: &Arc<Model>,
     mechanism: &str,

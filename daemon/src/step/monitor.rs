@@ -13,7 +13,7 @@
 //! | `rcm_distance_m` | 0.025 m (mechanisms with a dynamic extension only) | shaft farther from the RCM than any mechanism here allows (the relaxed RCM's ±15 mm square reaches 21.2 mm) |
 //! | `stored_energy_j` | 5 J | nominal runs store well below 0.1 J; the passivity tank's upper bound is 10 J |
 //! | `safety_fraction` over `safety_window_s` | 0.5 over 0.2 s | the safety stage changing the torque on most ticks for longer than a blend-in |
-//! | `joint_acceleration` over `acceleration_window_s` | 8 rad/s² RMS over 0.005 s (off for `joint_hold`) | an oscillation the controller pumps against a stiff contact (a body wall of 10⁶ N/m: near 160 Hz, growing about 20x per 100 ms) is large in acceleration long before it is in speed or energy. Nominal runs at 1 kHz reach 1.68 / 1.73 / 1.17 rad/s² (PE / VI / relaxed RCM, ideal plant) and 1.61 rad/s² on the `franka` preset with exact sensors: 4.6x margin; the wall run is held 34–45 ms after its onset by it (six of seven runs; the seventh by `joint_speed` at 21 ms). Not checked during a blend with the hold. A differenced 10 µrad encoder (the `franka` preset's default sensors) alone makes 11–13 rad/s²: raise it there |
+//! | `joint_acceleration` over `acceleration_window_s` | 8 rad/s² RMS over 0.005 s (off for `joint_hold`) | an oscillation the controller pumps against a stiff contact (a body wall of 10⁶ N/m: near 160 Hz, growing about 20x per 100 ms) is large in acceleration long before it is in speed or energy. Nominal runs at 1 kHz reach 1.7 rad/s² (PE, VI, relaxed RCM, ideal plant, 10 s each, as judged): 4.7x margin; the wall run is held 36–45 ms after its onset by it (`docs/daemon.md`: the runs, and the ones whose onset fell in a blend). Not checked during a blend with the hold. Judged on the velocity smoothed over three samples (`Monitor::acceleration`): a differenced 10 µrad encoder (the `franka` preset's default sensors) makes 13–15 rad/s² in the raw difference, 4.2–4.6 rad/s² smoothed (nominal runs, `config/trocard-1khz.toml`) |
 //! | `paid_energy_j` over `paid_window_s` | `inf` (off) over 0.01 s | the energy the passivity tank paid (sum of its positive defects) over the last window: a controller creating energy. Off by default: nominal runs at 1 kHz on the ideal plant pay at most 0.97 mJ per 10 ms, so 0.002 J has 2x margin there, but a single position glitch (`u·Δq`), the `franka` preset's accounting (7.6 mJ) and the scripted-plant fault tests pay more, and it would disarm where the loop rides through |
 //!
 //! Each bound can be set per mechanism (`[monitor.mechanism.NAME]`); `inf` disables one
@@ -234,8 +234,13 @@ pub(crate) struct Monitor {
     /// Windows of the paid energy (J) and the squared largest joint acceleration.
     paid: Window,
     accel: Window,
-    /// The last checked tick's joint velocities (rad/s), if it is the one before this.
-    qd_prev: Option<[f64; MAX_JOINTS]>,
+    /// The joint velocities of the last checked ticks in a row (rad/s), newest first:
+    /// the first `seen` are valid.
+    qd_prev: [[f64; MAX_JOINTS]; 3],
+    seen: usize,
+    /// The last judged windowed RMS of the joint acceleration, rad/s² (0 before one).
+    #[cfg_attr(not(test), allow(dead_code))]
+    last_acceleration: f64,
     /// Breaches since start.
     pub breaches: u64,
     /// The last breach.
@@ -275,7 +280,9 @@ impl Monitor {
             limited_share: 0.0,
             paid: Window::new(),
             accel: Window::new(),
-            qd_prev: None,
+            qd_prev: [[0.0; MAX_JOINTS]; 3],
+            seen: 0,
+            last_acceleration: 0.0,
             breaches: 0,
             last: None,
         }
@@ -303,9 +310,15 @@ impl Monitor {
         self.forget_state();
     }
 
+    /// The windowed RMS of the joint acceleration at the last tick that judged it, rad/s².
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub fn last_acceleration(&self) -> f64 {
+        self.last_acceleration
+    }
+
     /// Forgets the last joint velocities (a stale sample or an unchecked tick before).
     pub fn forget_state(&mut self) {
-        self.qd_prev = None;
+        self.seen = 0;
         self.accel.clear();
     }
 
@@ -340,26 +353,37 @@ impl Monitor {
 impl Monitor {
     /// This tick's RMS over the last `ticks` ticks of the largest joint acceleration
     /// (rad/s², a non-finite one counts as 0) and the joint of this tick's largest; `None`
-    /// without a previous tick.
+    /// until three checked ticks precede this one.
+    ///
+    /// The acceleration is that of the velocity smoothed over three samples,
+    /// `v̄_k = (q̇_k + 2 q̇_(k-1) + q̇_(k-2)) / 4` (gain `cos²(ωT/2)`: 1 at rest, 0.77 at
+    /// 160 Hz and 1 kHz, 0 at the Nyquist frequency), so `|v̄_k - v̄_(k-1)| / T =
+    /// |q̇_k + q̇_(k-1) - q̇_(k-2) - q̇_(k-3)| / (4 T)`. A differenced encoder's quantisation
+    /// noise lies mostly near the Nyquist frequency: its RMS through this is a quarter of
+    /// that of the raw difference (for independent errors `e`, the second difference has
+    /// the power of `(2 - 2 cos ωT)²`, 6 on average, here `sin⁴ ωT`, 3/8), while a motion
+    /// or an oscillation well below 500 Hz keeps most of its amplitude, one sample later.
     fn acceleration(&mut self, o: &Observed<'_>, ticks: usize) -> Option<(f64, usize)> {
         let n = o.qd.len().min(MAX_JOINTS);
-        let prev = self.qd_prev.replace({
-            let mut v = [0.0; MAX_JOINTS];
-            v[..n].copy_from_slice(&o.qd[..n]);
-            v
-        })?;
-        if o.dt.is_nan() || o.dt <= 0.0 {
+        let mut now = [0.0; MAX_JOINTS];
+        now[..n].copy_from_slice(&o.qd[..n]);
+        let prev = self.qd_prev;
+        let seen = self.seen;
+        self.qd_prev = [now, prev[0], prev[1]];
+        self.seen = (seen + 1).min(3);
+        if seen < 3 || o.dt.is_nan() || o.dt <= 0.0 {
             return None;
         }
         let (mut largest, mut joint) = (0.0f64, 0usize);
-        for (i, (v, p)) in o.qd[..n].iter().zip(&prev).enumerate() {
-            let a = (v - p).abs() / o.dt;
+        for i in 0..n {
+            let a = (now[i] + prev[0][i] - prev[1][i] - prev[2][i]).abs() / (4.0 * o.dt);
             if a > largest {
                 (largest, joint) = (a, i);
             }
         }
         let (sum, m) = self.accel.push(largest * largest, ticks);
-        Some(((sum / m as f64).sqrt(), joint))
+        self.last_acceleration = (sum / m as f64).sqrt();
+        Some((self.last_acceleration, joint))
     }
 }
 

@@ -135,6 +135,12 @@ pub fn step_config(rate_hz: f64, reference: ReferenceConfig) -> StepConfig {
     s
 }
 
+/// The law a `trocard` with a default `[controller]` runs at 1 kHz (the implicit law with
+/// its disturbance estimate and the default velocity filter).
+pub fn daemon_default_law() -> Law {
+    trocar_daemon::config::ControllerSection::default().law_at(1000.0)
+}
+
 /// A controller for `mechanism` with `gains` (presets), built as the non-RT thread does,
 /// running the daemon's default law (implicit, one sample of delay compensated).
 pub fn prepared(
@@ -149,7 +155,7 @@ pub fn prepared(
         model,
         mechanism,
         gains,
-        Law::default(),
+        daemon_default_law(),
         kind,
         mech_id,
         gain_id,

@@ -1,5 +1,7 @@
-//! Tip reference trajectories `r(t)` (world frame, m) and smooth transitions between them;
-//! the eight curve is [`trocar_mechanism::task::eight`].
+//! Tip reference trajectories `r(t)` (world frame, m) and smooth transitions between them:
+//! [`trocar_mechanism::BlendedReference`] (shared with the in-process replay of the
+//! experiment crate) on the daemon's trajectory setting; the eight curve is
+//! [`trocar_mechanism::task::eight`].
 //!
 //! A [`ReferenceGenerator`] is plain `Copy` data evaluated once per tick without
 //! allocation. Switching trajectory never makes the reference jump: the new trajectory is
@@ -8,35 +10,26 @@
 //! transition time, so `r` is C¹ and the velocity handed to the dampers is exact.
 
 use nalgebra::Vector3;
-use trocar_mechanism::Reference;
-use trocar_mechanism::task::eight;
+use trocar_mechanism::{BlendedReference, Reference, ReferencePath};
+
+pub use trocar_mechanism::smoothstep5;
 
 use crate::config::ReferenceConfig;
 
-/// The quintic blend `s(x)` and its derivative `ds/dx` for `x` in [0, 1] (clamped).
-pub fn smoothstep5(x: f64) -> (f64, f64) {
-    let x = if x.is_finite() {
-        x.clamp(0.0, 1.0)
-    } else {
-        1.0
-    };
-    let x2 = x * x;
-    (
-        x2 * x * (10.0 - 15.0 * x + 6.0 * x2),
-        30.0 * x2 * (1.0 - 2.0 * x + x2),
-    )
+/// The path of a trajectory setting.
+pub fn path_of(target: ReferenceConfig) -> ReferencePath {
+    match target {
+        ReferenceConfig::Eight => ReferencePath::Eight,
+        ReferenceConfig::Hold => ReferencePath::Hold,
+        ReferenceConfig::Point(p) => ReferencePath::Point(p),
+    }
 }
 
 /// The reference the RT loop follows: a target trajectory, blended in from `from`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReferenceGenerator {
     target: ReferenceConfig,
-    /// Plant time at which the target started, s.
-    t0: f64,
-    /// Reference position when the target started, m.
-    from: Vector3<f64>,
-    /// Blend duration, s (> 0).
-    blend_s: f64,
+    blended: BlendedReference,
 }
 
 impl ReferenceGenerator {
@@ -50,19 +43,9 @@ impl ReferenceGenerator {
         transition_s: f64,
         max_speed: f64,
     ) -> Self {
-        let mut blend_s = transition_s.max(1e-6);
-        if let ReferenceConfig::Point(p) = target {
-            let d = (Vector3::from(p) - from).norm();
-            if max_speed > 0.0 && d.is_finite() {
-                // The quintic's peak speed is 1.875 times its mean speed.
-                blend_s = blend_s.max(1.875 * d / max_speed);
-            }
-        }
         Self {
             target,
-            t0,
-            from,
-            blend_s,
+            blended: BlendedReference::start(path_of(target), t0, from, transition_s, max_speed),
         }
     }
 
@@ -73,26 +56,12 @@ impl ReferenceGenerator {
 
     /// Blend duration, s.
     pub fn blend_s(&self) -> f64 {
-        self.blend_s
+        self.blended.blend_s()
     }
 
     /// Reference at plant time `t` (s): position (m) and velocity (m/s), world frame.
     pub fn sample(&self, t: f64) -> Reference {
-        let tau = (t - self.t0).max(0.0);
-        let (goal, goal_v) = match self.target {
-            ReferenceConfig::Eight => {
-                let r = eight(tau);
-                (r.position, r.velocity)
-            }
-            ReferenceConfig::Hold => (self.from, Vector3::zeros()),
-            ReferenceConfig::Point(p) => (Vector3::from(p), Vector3::zeros()),
-        };
-        let (s, ds) = smoothstep5(tau / self.blend_s);
-        let d = goal - self.from;
-        Reference {
-            position: self.from + d * s,
-            velocity: goal_v * s + d * (ds / self.blend_s),
-        }
+        self.blended.sample(t)
     }
 }
 
@@ -100,6 +69,7 @@ impl ReferenceGenerator {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use trocar_mechanism::task::eight;
 
     fn fd(g: &ReferenceGenerator, t: f64) -> Vector3<f64> {
         let h = 1e-6;

@@ -14,7 +14,9 @@
 //! * [`output`]: the files written to an output directory;
 //! * [`paper`]: the paper's four cases and the comparison table;
 //! * [`plant`]: the plant a run drives (`trocar_sim_plant`'s effects, presets);
-//! * [`robustness`]: the paper's cases on a grid of plant errors.
+//! * [`robustness`]: the paper's cases on a grid of plant errors;
+//! * [`schedule`], [`replay`]: a daemon run's mechanism segments in plant time, their
+//!   aligned figure windows, and the in-process replay of the run (continuous or sampled).
 
 pub mod certify;
 pub mod config;
@@ -25,8 +27,10 @@ pub mod paper;
 pub mod periods;
 pub mod plant;
 pub mod plot;
+pub mod replay;
 pub mod robustness;
 pub mod run;
+pub mod schedule;
 pub mod series;
 pub mod stability;
 pub mod trajectory;

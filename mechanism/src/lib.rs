@@ -27,6 +27,7 @@ pub mod model_section;
 pub mod pose;
 pub mod posture;
 pub mod presets;
+pub mod reference_blend;
 pub mod task;
 
 pub use components::{Damper, DamperState, Inerter, Spring, SpringState, VirtualBody};
@@ -42,3 +43,4 @@ pub use model_section::{FrictionModel, JointValues, ModelSection, ModelSectionEr
 pub use pose::{Linearization, PoseOptions, PoseSolution, PoseSolver};
 pub use posture::{PerJoint, PostureConfig, PostureTarget};
 pub use presets::{gain_preset, gain_preset_names, preset, preset_names};
+pub use reference_blend::{BlendedReference, ReferencePath, smoothstep5};

@@ -17,6 +17,12 @@
 //!   by default), one sample of delay, on the grid of plant errors of
 //!   `trocar_experiment::robustness` (`robustness.md`, `.csv`, `.json`, `robustness.png`).
 //!
+//! * `trocarctl experiment --replay demo-out/report.json|SCHEDULE.toml [--daemon-series
+//!   demo-out/series.csv] [--control-rate HZ] [--plant-config deploy/sim.toml] [--out DIR]`:
+//!   the daemon run's schedule replayed in-process in continuous time (and, with a rate,
+//!   sampled at it as a cross-check) on `trocar-sim`'s plant, with per-segment figures over
+//!   the aligned windows beside the daemon's own (`replay.md`, `replay.json`; `crate::replay`).
+//!
 //! A case file may carry a `[model]` section (`trocar_mechanism::model_section`): the
 //! controller's armature and friction, applied to the `--urdf` model (or its own `urdf`).
 
@@ -40,7 +46,7 @@ use trocar_mechanism::{GainSet, Mechanism};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Mechanism preset name (e.g. prismatic_extension) or mechanism TOML file.
-    #[arg(long, value_name = "NAME|FILE", required_unless_present_any = ["paper", "cases", "robustness"])]
+    #[arg(long, value_name = "NAME|FILE", required_unless_present_any = ["paper", "cases", "robustness", "replay"])]
     mechanism: Option<String>,
     /// Gain preset name (e.g. paper_pe_w20) or gain TOML file; default: the mechanism's default gains.
     #[arg(long, value_name = "NAME|FILE", conflicts_with = "paper")]
@@ -76,20 +82,20 @@ pub struct Args {
     /// `--cases`, a rate runs every case a second time sampled at that rate, beside its
     /// continuous-time run, and the stability statements are made at that rate.
     #[arg(long, default_value = "continuous", value_name = "HZ|continuous")]
-    control_rate: String,
+    pub(crate) control_rate: String,
     /// Sampled controller without the one-sample state-to-torque delay.
     #[arg(long)]
     no_delay: bool,
     /// Control law of the sampled controller: `implicit` (backward Euler at the predicted
     /// state, the default) or `explicit` (the paper's law).
     #[arg(long, default_value = "implicit", value_name = "explicit|implicit")]
-    law: trocar_mechanism::LawKind,
+    pub(crate) law: trocar_mechanism::LawKind,
     /// Scale of the implicit law's robot inertia model (1 = the URDF's).
     #[arg(long, default_value_t = 1.0, value_name = "X")]
-    inertia_scale: f64,
+    pub(crate) inertia_scale: f64,
     /// Largest plant RK4 step, s.
     #[arg(long, default_value_t = 1e-4, value_name = "S")]
-    substep: f64,
+    pub(crate) substep: f64,
     /// Metrics are also given for t >= this, s.
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     settle: f64,
@@ -98,7 +104,7 @@ pub struct Args {
     ramp: Option<f64>,
     /// Output directory.
     #[arg(long, default_value = "experiment-out", value_name = "DIR")]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Robot model.
     #[arg(
         long,
@@ -125,6 +131,34 @@ pub struct Args {
     /// Skip the stability statements (simulated and linearised).
     #[arg(long)]
     no_stability: bool,
+    /// Replay the schedule of a daemon run in-process: `trocarctl watch --json`'s report or a
+    /// schedule file (TOML, `trocar_experiment::schedule`); always in continuous time, and
+    /// with `--control-rate HZ` also sampled at that rate (one sample of delay unless
+    /// --no-delay, `--law`, the daemon's gravity and rate limit).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["mechanism", "gains", "paper", "cases", "robustness"])]
+    pub(crate) replay: Option<PathBuf>,
+    /// With `--replay`: the daemon's running ticks (`trocarctl watch --series`), scored over
+    /// the same windows.
+    #[arg(long, value_name = "FILE", requires = "replay")]
+    pub(crate) daemon_series: Option<PathBuf>,
+    /// With `--replay`: the plant simulator's configuration (its `q0` and `[plant]`).
+    #[arg(long, default_value = "deploy/sim.toml", value_name = "FILE")]
+    pub(crate) plant_config: PathBuf,
+    /// With `--replay`: the daemon's swap blend (`[limits] ramp_s`), s; the figure windows
+    /// start this long after each swap.
+    #[arg(long, default_value_t = 0.2, value_name = "S")]
+    pub(crate) ramp_s: f64,
+    /// With `--replay`: the daemon's `[reference] transition_s`, s.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    pub(crate) transition_s: f64,
+    /// With `--replay`: the daemon's `[limits] rate_limit` on the control torque of the
+    /// sampled replay, N·m/s (0: none).
+    #[arg(long, default_value_t = 1000.0, value_name = "NMS")]
+    pub(crate) rate_limit: f64,
+    /// With `--replay`: the implicit law's disturbance-estimate time constant, s (default
+    /// the daemon's, 0.01).
+    #[arg(long, value_name = "S")]
+    pub(crate) observer: Option<f64>,
     /// Add the posture element of this file (a `[posture]` table, e.g.
     /// config/posture/weak.toml) to every mechanism run.
     #[arg(long, value_name = "FILE")]
@@ -138,9 +172,12 @@ pub fn run(args: Args) -> Result<()> {
     {
         bail!("--check-rate {r} Hz: must be finite and > 0");
     }
-    parse_control(&args.control_rate, args.no_delay)?;
+    let control = parse_control(&args.control_rate, args.no_delay)?;
     let urdf = Model::from_urdf_file(&args.urdf)
         .with_context(|| format!("--urdf '{}': cannot load the model", args.urdf.display()))?;
+    if let Some(schedule) = &args.replay {
+        return crate::replay::run(&args, schedule, control, urdf);
+    }
     if !args.no_plots {
         plot::load_font(&args.font)?;
     }

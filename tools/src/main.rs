@@ -12,6 +12,7 @@ mod inspect;
 mod model;
 mod plot;
 mod record;
+mod replay;
 mod synthesize;
 mod synthesize_sweep;
 mod view;

@@ -2,7 +2,9 @@
 //! daemon published: per mechanism segment the tip error (the tip-reference spring
 //! coordinates `tip_x, tip_y, tip_z` of `z_c`), the distance of the instrument shaft from
 //! the RCM (forward kinematics of the published `q`), sequence gaps, the daemon's misses,
-//! swaps and rejections.
+//! swaps and rejections. Per segment the plant times of its first and last running tick
+//! (the schedule `trocarctl experiment --replay` replays); `--series FILE` writes every
+//! running tick's plant time, ids and joint positions (CSV) for the aligned comparison.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -38,6 +40,10 @@ pub struct WatchArgs {
     /// Print one line per second while watching.
     #[arg(long)]
     follow: bool,
+    /// Write every running tick as CSV: `t_s` (plant time of the answered state, s),
+    /// `mechanism_id`, `gain_set_id`, `q0..q(n-1)` (rad).
+    #[arg(long, value_name = "FILE")]
+    series: Option<PathBuf>,
 }
 
 impl WatchArgs {
@@ -60,6 +66,12 @@ struct Segment {
     tip_error_rms_m: Option<f64>,
     tip_error_max_m: Option<f64>,
     rcm_distance_max_m: Option<f64>,
+    /// Plant time of the first running tick, s.
+    first_running_sim_t_s: Option<f64>,
+    /// Plant time of the last running tick, s.
+    last_running_sim_t_s: Option<f64>,
+    /// Running ticks whose torque the safety stage changed.
+    safety_limited_running: u64,
     #[serde(skip)]
     tip_sq_sum: f64,
     #[serde(skip)]
@@ -200,6 +212,13 @@ pub fn run(a: WatchArgs) -> anyhow::Result<()> {
     let mut current: Option<Segment> = None;
     let mut lat: Vec<u64> = Vec::new();
     let mut comp: Vec<u64> = Vec::new();
+    let mut series = match &a.series {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("--series {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut series_header = false;
     loop {
         if let Ok(Some(st)) = c.status(Duration::ZERO) {
             if st.version != PROTOCOL_VERSION {
@@ -299,6 +318,32 @@ pub fn run(a: WatchArgs) -> anyhow::Result<()> {
             seg.samples += 1;
             seg.last_plant_seq = t.plant_seq;
             let running = Lifecycle::from_u8(t.lifecycle) == Ok(Lifecycle::Running);
+            if running {
+                // Timing and series of every running tick, also before the segment's names
+                // are known (a status poll after the swap).
+                let t_s = t.sim_t_ns as f64 * 1e-9;
+                seg.first_running_sim_t_s.get_or_insert(t_s);
+                seg.last_running_sim_t_s = Some(t_s);
+                if t.has(Telemetry::FLAG_SAFETY_LIMITED) {
+                    seg.safety_limited_running += 1;
+                }
+                if let (Some(w), Ok(q)) = (series.as_mut(), t.q()) {
+                    use std::io::Write;
+                    if !series_header {
+                        series_header = true;
+                        write!(w, "t_s,mechanism_id,gain_set_id")?;
+                        for i in 0..q.len() {
+                            write!(w, ",q{i}")?;
+                        }
+                        writeln!(w)?;
+                    }
+                    write!(w, "{t_s:.9},{},{}", t.mechanism_id, t.gain_set_id)?;
+                    for v in q {
+                        write!(w, ",{v:e}")?;
+                    }
+                    writeln!(w)?;
+                }
+            }
             if running && !seg.mechanism.is_empty() {
                 seg.running_samples += 1;
                 let lay = layouts
@@ -356,6 +401,10 @@ pub fn run(a: WatchArgs) -> anyhow::Result<()> {
     }
     if let Some(s) = current.take() {
         report.segments.push(s);
+    }
+    if let Some(mut w) = series.take() {
+        use std::io::Write;
+        w.flush().context("--series: write")?;
     }
     report.latency_us = latency(&mut lat);
     report.compute_us = latency(&mut comp);

@@ -29,6 +29,8 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
+// Parsed once per process: the size of the largest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     // subcommands: one variant per module
     /// Inspect a URDF model and evaluate its dynamics at a state.

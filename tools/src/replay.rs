@@ -110,6 +110,9 @@ fn mm(x: Option<f64>) -> String {
     }
 }
 
+/// One figure of a window, m.
+type Figure = fn(&WindowFigures) -> f64;
+
 fn table(o: &Output, sampled_label: &str) -> String {
     let mut s = String::new();
     s.push_str(&format!(
@@ -128,7 +131,7 @@ fn table(o: &Output, sampled_label: &str) -> String {
         let seg = &o.continuous.schedule.segments[c.window.segment];
         let d = o.daemon.as_ref().and_then(|d| d.figures.get(i));
         let sp = o.sampled.as_ref().and_then(|r| r.figures.get(i));
-        let rows: [(&str, fn(&WindowFigures) -> f64); 4] = [
+        let rows: [(&str, Figure); 4] = [
             ("tip RMS mm", |f| f.tip_rms),
             ("tip max mm", |f| f.tip_max),
             ("RCM max mm", |f| f.rcm_max),

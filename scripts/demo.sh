@@ -13,7 +13,11 @@
 #  4. the same 1 kHz loop for 10 s against trocar-sim's `franka` plant (rotor inertia,
 #     friction, the torque interface, sensor effects, hard stops, the body wall);
 #  5. a report made from what the daemon published (telemetry, events, status), and an
-#     MCAP recording of the run (inspected and plotted) in demo-out/.
+#     MCAP recording of the run (inspected and plotted) in demo-out/;
+#  6. the run's schedule (the plant times the daemon applied each mechanism at) replayed
+#     in-process in continuous time and sampled at the daemon's rate, with per segment the
+#     tip and RCM figures over the same plant-time windows in the daemon's run and both
+#     replays (demo-out/replay.md, replay.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -61,8 +65,10 @@ PIDS+=("$DAEMON")
     >"$WORK/report.txt" 2>"$WORK/watch.err" &
 WATCH=$!
 PIDS+=("$WATCH")
+# The JSON report also gives each segment's first running tick (the schedule the replay at
+# the end replays) and --series every running tick's plant time and joint positions.
 "$BIN/trocarctl" watch --prefix "$PREFIX" --idle 3 --timeout 120 --urdf models/panda_instrument.urdf --json \
-    >"$WORK/report.json" 2>/dev/null &
+    --series "$WORK/series.csv" >"$WORK/report.json" 2>/dev/null &
 WATCH_JSON=$!
 PIDS+=("$WATCH_JSON")
 "$BIN/trocarctl" record "$WORK/demo.mcap" --prefix "$PREFIX" --model models/panda_instrument.urdf \
@@ -154,4 +160,12 @@ cat "$WORK/report.txt"
 say "the MCAP recording of the run (open it in Foxglove, or:)"
 "$BIN/trocarctl" inspect "$WORK/demo.mcap"
 "$BIN/trocarctl" plot "$WORK/demo.mcap" --out "$WORK/plots" --model models/panda_instrument.urdf
-echo "(report JSON: $WORK/report.json; recording: $WORK/demo.mcap; plots: $WORK/plots; logs: $WORK)"
+
+# The daemon's swap blend and reference transition, from its configuration.
+RAMP_S="$(sed -n 's/^ramp_s *= *\([0-9.]*\).*/\1/p' "$CONFIG")"
+TRANSITION_S="$(sed -n 's/^transition_s *= *\([0-9.]*\).*/\1/p' "$CONFIG")"
+say "the same schedule in-process (deploy/sim.toml's plant, RK4 every 100 µs): continuous time, and sampled at $RATE Hz (one sample of delay) as a cross-check; figures from ${RAMP_S:-0.2} s after each swap to the next"
+"$BIN/trocarctl" experiment --replay "$WORK/report.json" --daemon-series "$WORK/series.csv" \
+    --control-rate "$RATE" --plant-config deploy/sim.toml --urdf models/panda_instrument.urdf \
+    --ramp-s "${RAMP_S:-0.2}" --transition-s "${TRANSITION_S:-1.0}" --out "$WORK" 2>"$WORK/replay.log"
+echo "(report JSON: $WORK/report.json; recording: $WORK/demo.mcap; plots: $WORK/plots; replay: $WORK/replay.md, $WORK/replay.json; logs: $WORK)"

@@ -118,6 +118,8 @@ pub struct ReplayResult {
     pub plant_substep: f64,
     /// Controller period, s.
     pub control_period: f64,
+    /// Spacing of the figure samples, s.
+    pub figure_interval: f64,
     /// Plant times at which each segment's controller was activated, s.
     pub applied_at: Vec<f64>,
     /// Per-window figures.
@@ -440,6 +442,7 @@ pub fn replay(
         plant: plant.label.clone(),
         plant_substep: h,
         control_period: period,
+        figure_interval: fig_every as f64 * h,
         applied_at,
         figures: book.figures(),
         instability,

@@ -116,10 +116,11 @@ type Figure = fn(&WindowFigures) -> f64;
 fn table(o: &Output, sampled_label: &str) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "Aligned windows (plant time, from each swap plus the {} s blend to the next swap; figures every 1 ms). \
-         Plant: {} (RK4 every {} µs in-process). Daemon: 1 ms lockstep ticks from its telemetry. \
+        "Aligned windows (plant time, from each swap plus the {} s blend to the next swap; figures every {} ms). \
+         Plant: {} (RK4 every {} µs in-process). Daemon: its running ticks (telemetry: plant time, joint positions). \
          Continuous: {}.\n\n",
         o.ramp_s,
+        o.continuous.figure_interval * 1e3,
         o.plant,
         o.continuous.plant_substep * 1e6,
         o.continuous.control
@@ -210,7 +211,29 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
     if let Some(o) = args.observer {
         law.disturbance_observer_s = o;
     }
+    // The daemon's ticks, and their period: the in-process runs are scored at it too.
+    let rows = match &args.daemon_series {
+        Some(p) => Some(read_series(p, robot.nv())?),
+        None => None,
+    };
+    let figure_interval = match &rows {
+        Some(rows) if rows.len() > 1 => {
+            let mut gaps: Vec<f64> = rows.windows(2).map(|w| w[1].0 - w[0].0).collect();
+            gaps.sort_by(f64::total_cmp);
+            gaps[gaps.len() / 2]
+        }
+        _ => match control {
+            ControlMode::Sampled { rate_hz, .. } => 1.0 / rate_hz,
+            ControlMode::Continuous => 1e-3,
+        },
+    };
+    if !(figure_interval.is_finite() && figure_interval > 0.0) {
+        bail!(
+            "the daemon's ticks are not in increasing plant time (median spacing {figure_interval} s)"
+        );
+    }
     let base = ReplaySettings {
+        figure_interval,
         max_substep: args.substep,
         ramp_s: args.ramp_s,
         transition_s: args.transition_s,
@@ -247,9 +270,8 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
         }
         ControlMode::Continuous => (None, "sampled".to_string()),
     };
-    let daemon = match &args.daemon_series {
-        Some(p) => {
-            let rows = read_series(p, robot.nv())?;
+    let daemon = match (&args.daemon_series, rows) {
+        (Some(p), Some(rows)) => {
             let rcm = schedule
                 .segments
                 .iter()
@@ -267,16 +289,14 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
             for (t, q) in &rows {
                 book.push(*t, q);
             }
-            let mut gaps: Vec<f64> = rows.windows(2).map(|w| w[1].0 - w[0].0).collect();
-            gaps.sort_by(f64::total_cmp);
             Some(DaemonFigures {
                 series: p.display().to_string(),
                 ticks: rows.len(),
-                period_s: gaps.get(gaps.len() / 2).copied().unwrap_or(f64::NAN),
+                period_s: figure_interval,
                 figures: book.figures(),
             })
         }
-        None => None,
+        _ => None,
     };
     let out = Output {
         schedule_file: schedule_path.display().to_string(),

@@ -320,3 +320,44 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
     .with_context(|| format!("write {}/replay.json", args.out.display()))?;
     Ok(())
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn write(text: &str) -> tempfile::NamedTempFile {
+        let f = tempfile::NamedTempFile::new().unwrap();
+        std::fs::write(f.path(), text).unwrap();
+        f
+    }
+
+    #[test]
+    fn the_series_is_read_and_bad_lines_are_named() {
+        let f =
+            write("t_s,mechanism_id,gain_set_id,q0,q1\n0.017,1,1,0.5,-1e-3\n0.018,1,1,0.25,2\n");
+        let rows = read_series(f.path(), 2).unwrap();
+        assert_eq!(
+            rows,
+            vec![(0.017, vec![0.5, -1e-3]), (0.018, vec![0.25, 2.0])]
+        );
+        for (text, says) in [
+            ("0.017,1,1,0.5,1\n", "header"),
+            (
+                "t_s,m,g,q0,q1\n0.017,1,1,0.5\n",
+                "line 2: 4 columns, expected 5",
+            ),
+            (
+                "t_s,m,g,q0,q1\n0.017,1,1,0.5,x\n",
+                "line 2: 'x' is not a number",
+            ),
+            (
+                "t_s,m,g,q0,q1\n0.017,1,1,0.5,NaN\n",
+                "line 2: NaN is not finite",
+            ),
+        ] {
+            let e = format!("{:#}", read_series(write(text).path(), 2).unwrap_err());
+            assert!(e.contains(says), "{text:?}: {e}");
+        }
+    }
+}

@@ -76,6 +76,9 @@ pub struct ReplaySettings {
     pub figure_interval: f64,
     /// Blend of a swap and of the first activation, s (`[limits] ramp_s`; 0: none).
     pub ramp_s: f64,
+    /// Start of each segment's figure window after the segment's start, s (the swap blend,
+    /// `ramp_s`, unless a longer settling is asked for).
+    pub window_after_s: f64,
     /// Blend of the reference into the eight, s (`[reference] transition_s`).
     pub transition_s: f64,
     /// `[reference] max_speed`, m/s.
@@ -97,6 +100,7 @@ impl Default for ReplaySettings {
             max_substep: 1e-4,
             figure_interval: 1e-3,
             ramp_s: 0.2,
+            window_after_s: 0.2,
             transition_s: 1.0,
             max_speed: 0.05,
             hold: HoldSettings::default(),
@@ -239,7 +243,7 @@ pub fn replay(
         built.push((Some(ctl), rcm));
     }
     let rcm: Vec<Vector3<f64>> = built.iter().map(|b| b.1).collect();
-    let windows = schedule.windows(s.ramp_s);
+    let windows = schedule.windows(s.window_after_s);
     let mut book = WindowBook::new(robot, schedule, windows, rcm, s.transition_s, s.max_speed)
         .map_err(|e| ExperimentError::Start(e.to_string()))?;
 

@@ -51,6 +51,7 @@ fn a_single_segment_replay_is_the_plain_continuous_run() {
         assert!(plain.stable);
         let settings = ReplaySettings {
             ramp_s: 0.0,
+            window_after_s: 0.0,
             figure_interval: cfg.max_substep,
             transition_s: 1.0,
             ..ReplaySettings::default()

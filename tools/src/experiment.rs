@@ -148,6 +148,10 @@ pub struct Args {
     /// start this long after each swap.
     #[arg(long, default_value_t = 0.2, value_name = "S")]
     pub(crate) ramp_s: f64,
+    /// With `--replay`: start each figure window this long after its segment's start
+    /// instead of `--ramp-s` (to see how much of a difference is the transient after a swap).
+    #[arg(long, value_name = "S")]
+    pub(crate) window_after: Option<f64>,
     /// With `--replay`: the daemon's `[reference] transition_s`, s.
     #[arg(long, default_value_t = 1.0, value_name = "S")]
     pub(crate) transition_s: f64,

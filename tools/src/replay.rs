@@ -37,6 +37,7 @@ struct Output {
     plant_config: String,
     plant: String,
     ramp_s: f64,
+    window_after_s: f64,
     transition_s: f64,
     daemon: Option<DaemonFigures>,
     continuous: ReplayResult,
@@ -116,9 +117,10 @@ type Figure = fn(&WindowFigures) -> f64;
 fn table(o: &Output, sampled_label: &str) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "Aligned windows (plant time, from each swap plus the {} s blend to the next swap; figures every {} ms). \
+        "Aligned windows (plant time, from {} s after each swap (the blend: {} s) to the next swap; figures every {} ms). \
          Plant: {} (RK4 every {} µs in-process). Daemon: its running ticks (telemetry: plant time, joint positions). \
          Continuous: {}.\n\n",
+        o.window_after_s,
         o.ramp_s,
         o.continuous.figure_interval * 1e3,
         o.plant,
@@ -211,6 +213,10 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
     if let Some(o) = args.observer {
         law.disturbance_observer_s = o;
     }
+    let window_after = args.window_after.unwrap_or(args.ramp_s);
+    if !(window_after.is_finite() && window_after >= 0.0) {
+        bail!("--window-after {window_after} s: must be finite and >= 0");
+    }
     // The daemon's ticks, and their period: the in-process runs are scored at it too.
     let rows = match &args.daemon_series {
         Some(p) => Some(read_series(p, robot.nv())?),
@@ -236,6 +242,7 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
         figure_interval,
         max_substep: args.substep,
         ramp_s: args.ramp_s,
+        window_after_s: window_after,
         transition_s: args.transition_s,
         law,
         rate_limit: (args.rate_limit > 0.0).then_some(args.rate_limit),
@@ -281,7 +288,7 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
             let mut book = WindowBook::new(
                 &robot,
                 &schedule,
-                schedule.windows(args.ramp_s),
+                schedule.windows(window_after),
                 rcm,
                 args.transition_s,
                 base.max_speed,
@@ -303,6 +310,7 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
         plant_config: args.plant_config.display().to_string(),
         plant: plant.label.clone(),
         ramp_s: args.ramp_s,
+        window_after_s: window_after,
         transition_s: args.transition_s,
         daemon,
         continuous,

@@ -85,6 +85,11 @@ pub struct ReplaySettings {
     pub max_speed: f64,
     /// The joint hold before the first segment.
     pub hold: HoldSettings,
+    /// The controllers compute `g(q)` themselves (the implicit law at its predicted
+    /// midpoints, the explicit law at the measured state) instead of the daemon's `g(q)` of
+    /// the measured state added beside them: not what the daemon does; what its gravity
+    /// feed-forward, one sample late under one sample of delay, costs.
+    pub law_gravity: bool,
     /// Torque-rate limit on the control part, N·m/s, sampled runs only (`[limits]
     /// rate_limit`; `None`: none).
     pub rate_limit: Option<f64>,
@@ -104,6 +109,7 @@ impl Default for ReplaySettings {
             transition_s: 1.0,
             max_speed: 0.05,
             hold: HoldSettings::default(),
+            law_gravity: false,
             rate_limit: None,
         }
     }
@@ -136,7 +142,10 @@ pub struct ReplayResult {
 
 struct Slot {
     controller: Controller,
+    /// Control part of the last tick's torque, N·m.
     tau: [f64; MAX_JOINTS],
+    /// The controller's own `g(q)` of the last tick (zeros without it), N·m.
+    grav: [f64; MAX_JOINTS],
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -234,11 +243,18 @@ pub fn replay(
         let (mech, gains) =
             build_segment(seg, i, robot, dir).map_err(|e| ExperimentError::Start(e.to_string()))?;
         let rcm = mech.rcm();
-        let ctl = Controller::with_law(torque_only(&mech)?, &gains, law).map_err(|e| {
-            ExperimentError::Setup {
-                what: format!("controller of segment {i} ('{}')", seg.mechanism),
-                message: e.to_string(),
-            }
+        let ctl = Controller::with_law(
+            if s.law_gravity {
+                mech.clone()
+            } else {
+                torque_only(&mech)?
+            },
+            &gains,
+            law,
+        )
+        .map_err(|e| ExperimentError::Setup {
+            what: format!("controller of segment {i} ('{}')", seg.mechanism),
+            message: e.to_string(),
         })?;
         built.push((Some(ctl), rcm));
     }
@@ -282,6 +298,7 @@ pub fn replay(
     );
     let mut hold_pose = q0.to_vec();
     let mut sent_control = [0.0; MAX_JOINTS];
+    let mut sent_total = [0.0; MAX_JOINTS];
     let mut applied = vec![0.0; nq];
     let mut pending = vec![0.0; nq];
     let mut have_pending = false;
@@ -327,6 +344,7 @@ pub fn replay(
                 active = Some(Slot {
                     controller: ctl,
                     tau: [0.0; MAX_JOINTS],
+                    grav: [0.0; MAX_JOINTS],
                 });
                 blend = (s.ramp_s > 0.0).then_some((from, t));
                 if blend.is_none() {
@@ -371,11 +389,22 @@ pub fn replay(
                 let Some(slot) = slot.as_mut() else { continue };
                 let c = &mut slot.controller;
                 let r = reference.sample(t + c.reference_lead(period));
-                let res = c
-                    .set_torque_in_flight(&sent_control[..nq])
-                    .and_then(|_| c.tick(&q, &qd, &r, t, period).map(|o| o.tau));
+                let flight = if s.law_gravity {
+                    &sent_total
+                } else {
+                    &sent_control
+                };
+                let res = c.set_torque_in_flight(&flight[..nq]).and_then(|_| {
+                    c.tick(&q, &qd, &r, t, period)
+                        .map(|o| (o.tau, o.tau_gravity))
+                });
                 match res {
-                    Ok(tau) => slot.tau[..nq].copy_from_slice(&tau[..nq]),
+                    Ok((tau, grav)) => {
+                        for k in 0..nq {
+                            slot.tau[k] = tau[k] - grav[k];
+                        }
+                        slot.grav[..nq].copy_from_slice(&grav[..nq]);
+                    }
                     Err(e) => {
                         instability = Some(format!("controller at t = {t:.4} s: {e}"));
                         break 'run;
@@ -387,6 +416,19 @@ pub fn replay(
                 Src::Active => active.as_ref().map_or(hold[k], |a| a.tau[k]),
                 Src::Previous => previous.as_ref().map_or(hold[k], |a| a.tau[k]),
             };
+            let gpart = |src: Src, k: usize| match src {
+                Src::Hold => g[k],
+                Src::Active => active.as_ref().map_or(g[k], |a| a.grav[k]),
+                Src::Previous => previous.as_ref().map_or(g[k], |a| a.grav[k]),
+            };
+            let mut grav = [0.0; MAX_JOINTS];
+            for (k, v) in grav.iter_mut().enumerate().take(nq) {
+                *v = if s.law_gravity {
+                    (1.0 - w) * gpart(from, k) + w * gpart(to, k)
+                } else {
+                    g[k]
+                };
+            }
             let mut control = [0.0; MAX_JOINTS];
             for (k, c) in control.iter_mut().enumerate().take(nq) {
                 *c = (1.0 - w) * part(from, k) + w * part(to, k);
@@ -406,8 +448,9 @@ pub fn replay(
             // Total torque clamped to the effort limits; the control part as sent.
             let mut out = [0.0; MAX_JOINTS];
             for k in 0..nq {
-                out[k] = (g[k] + control[k]).clamp(-effort[k], effort[k]);
-                sent_control[k] = out[k] - g[k];
+                out[k] = (grav[k] + control[k]).clamp(-effort[k], effort[k]);
+                sent_control[k] = out[k] - grav[k];
+                sent_total[k] = out[k];
             }
             if delay {
                 if have_pending {

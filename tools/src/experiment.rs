@@ -159,6 +159,11 @@ pub struct Args {
     /// sampled replay, N·m/s (0: none).
     #[arg(long, default_value_t = 1000.0, value_name = "NMS")]
     pub(crate) rate_limit: f64,
+    /// With `--replay`: the controllers compute `g(q)` themselves (the implicit law at its
+    /// predicted midpoints) instead of the daemon's `g(q)` of the measured state beside
+    /// them (not what the daemon does: what its late gravity feed-forward costs).
+    #[arg(long, requires = "replay")]
+    pub(crate) law_gravity: bool,
     /// With `--replay`: the implicit law's disturbance-estimate time constant, s (default
     /// the daemon's, 0.01).
     #[arg(long, value_name = "S")]

@@ -243,6 +243,7 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
         max_substep: args.substep,
         ramp_s: args.ramp_s,
         window_after_s: window_after,
+        law_gravity: args.law_gravity,
         transition_s: args.transition_s,
         law,
         rate_limit: (args.rate_limit > 0.0).then_some(args.rate_limit),

@@ -160,3 +160,56 @@ fn a_swap_is_applied_at_its_plant_time_continuous_and_sampled() {
         );
     }
 }
+
+/// In continuous time the controller's own `g(q)` and the daemon's `g(q)` beside it are the
+/// same torque (both of the state at the sub-step), so `law_gravity` changes nothing there;
+/// sampled with one sample of delay they differ (the daemon's acts a period late).
+#[test]
+fn law_gravity_is_the_same_torque_in_continuous_time_only() {
+    let model = common::panda();
+    let (m, g) = common::case("relaxed_rcm", "paper_relaxed_rcm");
+    let plant = PlantSpec::rigid(&model, true, true);
+    let cfg = ExperimentConfig {
+        duration: 0.1,
+        record: false,
+        ..ExperimentConfig::default()
+    };
+    let q0 = run_on(&m, &g, &cfg, &plant, &default_seed(), &mut |_| {})
+        .unwrap()
+        .summary
+        .start_q;
+    let schedule = single("relaxed_rcm", "paper_relaxed_rcm", 1.0);
+    let run = |control, law_gravity| {
+        let r = replay(
+            &model,
+            &plant,
+            &q0,
+            &schedule,
+            Path::new("."),
+            &ReplaySettings {
+                control,
+                law_gravity,
+                ..ReplaySettings::default()
+            },
+        )
+        .unwrap();
+        assert!(r.instability.is_none(), "{:?}", r.instability);
+        r.figures[0]
+    };
+    let (a, b) = (
+        run(ControlMode::Continuous, false),
+        run(ControlMode::Continuous, true),
+    );
+    assert!(
+        (a.tip_rms / b.tip_rms - 1.0).abs() < 1e-9 && (a.rcm_max / b.rcm_max - 1.0).abs() < 1e-9,
+        "{a:?} vs {b:?}"
+    );
+    let (c, d) = (
+        run(ControlMode::sampled(1000.0), false),
+        run(ControlMode::sampled(1000.0), true),
+    );
+    assert!(
+        (c.tip_rms / d.tip_rms - 1.0).abs() > 1e-6,
+        "sampled: {c:?} vs {d:?}"
+    );
+}

@@ -27,6 +27,7 @@ pub mod model_section;
 pub mod pose;
 pub mod posture;
 pub mod presets;
+pub mod reference_blend;
 pub mod task;
 pub mod velocity_filter;
 
@@ -44,3 +45,4 @@ pub use pose::{Linearization, PoseOptions, PoseSolution, PoseSolver};
 pub use posture::{PerJoint, PostureConfig, PostureTarget};
 pub use presets::{gain_preset, gain_preset_names, preset, preset_names};
 pub use velocity_filter::VelocityFilter;
+pub use reference_blend::{BlendedReference, ReferencePath, smoothstep5};

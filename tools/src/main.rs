@@ -12,6 +12,7 @@ mod inspect;
 mod model;
 mod plot;
 mod record;
+mod replay;
 mod synthesize;
 mod synthesize_sweep;
 mod view;
@@ -28,6 +29,8 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
+// Parsed once per process: the size of the largest variant does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     // subcommands: one variant per module
     /// Inspect a URDF model and evaluate its dynamics at a state.

@@ -10,8 +10,9 @@
 #  3. trocard at 1 kHz (the Panda's rate, holding the joints) with the explicit law refuses
 #     the paper's Table 1 gains: unstable there with a zero-order hold and one sample of
 #     delay (the implicit law, the default, takes them: config/trocard-1khz.toml);
-#  4. the same 1 kHz loop for 10 s against trocar-sim's `franka` plant (rotor inertia,
-#     friction, the torque interface, sensor effects, hard stops, the body wall);
+#  4. the same 1 kHz loop (with a 30 Hz low-pass on the measured velocity) for 10 s against
+#     trocar-sim's `franka` plant (rotor inertia, friction, the torque interface, sensor
+#     effects, hard stops, the body wall);
 #  5. a report made from what the daemon published (telemetry, events, status), and an
 #     MCAP recording of the run (inspected and plotted) in demo-out/;
 #  6. the run's schedule (the plant times the daemon applied each mechanism at) replayed
@@ -138,7 +139,18 @@ kill -TERM "$D1K" "$S1K" 2>/dev/null || true
 wait "$D1K" 2>/dev/null || true
 
 say "trocard at 1 kHz against a plant like the robot (trocar-sim --plant franka: rotor inertia, friction, torque interface, sensor effects, hard stops, body wall), 10 s"
-"$BIN/trocard" --config "$CONFIG" --prefix "$PREFIX/franka" >"$WORK/trocard-franka.log" 2>&1 &
+# The same configuration with a 30 Hz low-pass on the measured velocity, which the franka
+# preset's velocity (a 10 µrad encoder differenced at 1 kHz) needs (docs/daemon.md); its
+# relative paths made absolute, as the copy lives in demo-out/.
+CDIR="$PWD/$(dirname "$CONFIG")"
+sed -e "s|^velocity_filter_hz *= *[0-9.]*|velocity_filter_hz = 30.0|" \
+    -e "s|^model *= *\"\([^/\"][^\"]*\)\"|model = \"$CDIR/\1\"|" \
+    -e "s|^gains_file *= *\"\([^/\"][^\"]*\)\"|gains_file = \"$CDIR/\1\"|" \
+    -e "s|^mechanism_file *= *\"\([^/\"][^\"]*\)\"|mechanism_file = \"$CDIR/\1\"|" \
+    "$CONFIG" >"$WORK/trocard-franka.toml"
+grep -q '^velocity_filter_hz = 30.0' "$WORK/trocard-franka.toml" \
+    || { echo "demo: no velocity_filter_hz line in $CONFIG to set" >&2; exit 1; }
+"$BIN/trocard" --config "$WORK/trocard-franka.toml" --prefix "$PREFIX/franka" >"$WORK/trocard-franka.log" 2>&1 &
 DF=$!
 PIDS+=("$DF")
 "$BIN/trocarctl" watch --prefix "$PREFIX/franka" --idle 3 --timeout 120 --urdf models/panda_instrument.urdf \

@@ -44,5 +44,5 @@ pub use model_section::{FrictionModel, JointValues, ModelSection, ModelSectionEr
 pub use pose::{Linearization, PoseOptions, PoseSolution, PoseSolver};
 pub use posture::{PerJoint, PostureConfig, PostureTarget};
 pub use presets::{gain_preset, gain_preset_names, preset, preset_names};
-pub use velocity_filter::VelocityFilter;
 pub use reference_blend::{BlendedReference, ReferencePath, smoothstep5};
+pub use velocity_filter::VelocityFilter;

@@ -418,6 +418,13 @@ impl Evaluator {
         }
 
         // Scalar rows.
+        let fill = RowFill {
+            nq,
+            ne,
+            nc,
+            qd,
+            qdc,
+        };
         for (i, row) in mech.rows.iter().enumerate() {
             match &row.coord {
                 RowCoord::Joint { index, .. } => {
@@ -428,22 +435,14 @@ impl Evaluator {
                     self.bias[i] = 0.0;
                 }
                 RowCoord::Component { vector, axis } => {
-                    let vj = self.vec_jac[*vector].as_slice();
-                    let jc = self.jc.as_mut_slice();
-                    let mut zd = self.vec_explicit[*vector][*axis];
-                    // Robot columns, then virtual ones (column-major storage, no iterator chain).
-                    let (robot_cols, ext_cols) = self.vec_cols[*vector];
-                    for (cols, v) in [(0..nq, qd), (nq..ne, qdc)]
-                        .into_iter()
-                        .zip([robot_cols, ext_cols])
-                        .filter_map(|(x, used)| used.then_some(x))
-                    {
-                        for (col, &vel) in cols.zip(v) {
-                            let j = vj[3 * col + *axis];
-                            jc[col * nc + i] = j;
-                            zd += j * vel;
-                        }
-                    }
+                    let zd = fill.row(
+                        self.jc.as_mut_slice(),
+                        i,
+                        self.vec_jac[*vector].as_slice(),
+                        self.vec_cols[*vector],
+                        self.vec_explicit[*vector][*axis],
+                        |c| c[*axis],
+                    );
                     self.z[i] = self.vec_val[*vector][*axis];
                     self.zdot[i] = zd;
                     if with_bias {
@@ -464,24 +463,14 @@ impl Evaluator {
                         continue;
                     }
                     let u = x / n;
-                    let vj = &self.vec_jac[*vector];
-                    let ye = &self.vec_explicit[*vector];
-                    let mut zd = u.dot(ye);
-                    let vj = vj.as_slice();
-                    let jc = self.jc.as_mut_slice();
-                    let (robot_cols, ext_cols) = self.vec_cols[*vector];
-                    for (cols, v) in [(0..nq, qd), (nq..ne, qdc)]
-                        .into_iter()
-                        .zip([robot_cols, ext_cols])
-                        .filter_map(|(x, used)| used.then_some(x))
-                    {
-                        for (col, &vel) in cols.zip(v) {
-                            let c = &vj[3 * col..3 * col + 3];
-                            let j = u.x * c[0] + u.y * c[1] + u.z * c[2];
-                            jc[col * nc + i] = j;
-                            zd += j * vel;
-                        }
-                    }
+                    let zd = fill.row(
+                        self.jc.as_mut_slice(),
+                        i,
+                        self.vec_jac[*vector].as_slice(),
+                        self.vec_cols[*vector],
+                        u.dot(&self.vec_explicit[*vector]),
+                        |c| u.x * c[0] + u.y * c[1] + u.z * c[2],
+                    );
                     self.zdot[i] = zd;
                     if with_bias {
                         let xd = Vector3::from_fn(|j, _| {
@@ -552,6 +541,51 @@ fn columns((robot, ext): (bool, bool), nq: usize, ne: usize) -> impl Iterator<It
     let a = if robot { 0..nq } else { 0..0 };
     let b = if ext { nq..ne } else { ne..ne };
     a.chain(b)
+}
+
+/// Fills one scalar row of the column-major coordinate Jacobian from a vector
+/// coordinate's Jacobian.
+struct RowFill<'a> {
+    /// Robot joints.
+    nq: usize,
+    /// Robot and virtual joints.
+    ne: usize,
+    /// Rows of the coordinate Jacobian.
+    nc: usize,
+    /// Robot joint velocities, dim `nq`.
+    qd: &'a [f64],
+    /// Virtual joint velocities, dim `ne - nq`.
+    qdc: &'a [f64],
+}
+
+impl RowFill<'_> {
+    /// Sets `J[i, col] = entry(column col of vj)` (`vj`: 3 × `ne`, column-major; `jc`:
+    /// `nc` × `ne`, column-major) over the columns `used` says the vector depends on
+    /// (robot, virtual), and returns `zd + Σ J[i, col] q̇_col`, summed in column order.
+    #[inline]
+    fn row(
+        &self,
+        jc: &mut [f64],
+        i: usize,
+        vj: &[f64],
+        (robot, ext): (bool, bool),
+        mut zd: f64,
+        entry: impl Fn(&[f64]) -> f64,
+    ) -> f64 {
+        // Robot columns, then virtual ones (column-major storage, no iterator chain).
+        for (cols, v) in [(0..self.nq, self.qd), (self.nq..self.ne, self.qdc)]
+            .into_iter()
+            .zip([robot, ext])
+            .filter_map(|(x, used)| used.then_some(x))
+        {
+            for (col, &vel) in cols.zip(v) {
+                let j = entry(&vj[3 * col..3 * col + 3]);
+                jc[col * self.nc + i] = j;
+                zd += j * vel;
+            }
+        }
+        zd
+    }
 }
 
 #[inline]

@@ -29,6 +29,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 use serde::Serialize;
 use trocar_dynamics::{self as dynamics, Data, Model};
+use trocar_mechanism::safe_hold::{HoldSpring, HoldState, SafeHold};
 use trocar_mechanism::{
     BlendedReference, Controller, Law, MAX_JOINTS, Mechanism, ReferencePath, smoothstep5,
 };
@@ -296,7 +297,14 @@ pub fn replay(
         s.transition_s,
         s.max_speed,
     );
-    let mut hold_pose = q0.to_vec();
+    // The daemon's hold: about the pose where it began, ahead to the middle of the period
+    // the answer acts over (`port_delay + ½` periods sampled; at the measured state in
+    // continuous time).
+    let mut safe_hold = SafeHold::default();
+    let hold_lead = match s.control {
+        ControlMode::Sampled { .. } => (if delay { 1.5 } else { 0.5 }) * period,
+        _ => 0.0,
+    };
     let mut sent_control = [0.0; MAX_JOINTS];
     let mut sent_total = [0.0; MAX_JOINTS];
     let mut applied = vec![0.0; nq];
@@ -360,14 +368,24 @@ pub fn replay(
             // The hold about the pose where it began (followed while a controller alone
             // commands the robot).
             let running = active.is_some();
-            if running && blend.is_none_or(|(f, _)| f != Src::Hold) {
-                hold_pose.copy_from_slice(&q);
-            }
-            let mut hold = [0.0; MAX_JOINTS];
-            for k in 0..nq {
-                let e = (q[k] - hold_pose[k]).clamp(-s.hold.max_offset, s.hold.max_offset);
-                hold[k] = -s.hold.stiffness[k] * e - s.hold.damping[k] * qd[k];
-            }
+            let follow = running && blend.is_none_or(|(f, _)| f != Src::Hold);
+            let hold = safe_hold
+                .torque(
+                    &HoldSpring {
+                        stiffness: &s.hold.stiffness,
+                        damping: &s.hold.damping,
+                        max_offset: s.hold.max_offset,
+                        lead_s: hold_lead,
+                    },
+                    &HoldState {
+                        q: &q,
+                        qd: &qd,
+                        elapsed: period,
+                        fresh: true,
+                    },
+                    follow,
+                )
+                .control;
             // Tick the controllers the blend uses.
             let (from, to, w) = match (blend, running) {
                 (Some((f, t0)), _) => (

@@ -28,6 +28,7 @@ pub mod pose;
 pub mod posture;
 pub mod presets;
 pub mod reference_blend;
+pub mod safe_hold;
 pub mod task;
 pub mod velocity_filter;
 

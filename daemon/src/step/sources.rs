@@ -16,6 +16,7 @@
 //! the measured state (the end of the implicit step; 0 for the explicit law).
 
 use trocar_mechanism::TickError;
+use trocar_mechanism::safe_hold::SafeHold;
 use trocar_protocol::MAX_JOINTS;
 
 use super::setup::Prepared;
@@ -172,39 +173,11 @@ pub(crate) struct Sources {
     hold: Contribution,
     act: Contribution,
     prev: Contribution,
-    /// The pose the hold spring pulls toward, rad (`None` until the first sample).
-    hold_pose: Option<[f64; MAX_JOINTS]>,
-    /// The joint velocities of the last fresh sample, rad/s (`None` after one that was not).
-    qd_prev: Option<[f64; MAX_JOINTS]>,
+    /// The hold's pose and last velocity.
+    safe_hold: SafeHold,
 }
 
-/// The hold's joint spring-damper (dims `n`).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct HoldSpring<'a> {
-    /// `K`, N·m/rad.
-    pub stiffness: &'a [f64],
-    /// `D`, N·m·s/rad.
-    pub damping: &'a [f64],
-    /// Largest deflection, rad.
-    pub max_offset: f64,
-    /// How far ahead of the measured state the spring-damper acts, s: to the middle of the
-    /// period the answer acts over (`(port_delay + ½) T`); 0: at the measured state.
-    pub lead_s: f64,
-}
-
-/// The sample the hold acts on (dims `n`).
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct HoldState<'a> {
-    /// Joint positions, rad.
-    pub q: &'a [f64],
-    /// Joint velocities, rad/s.
-    pub qd: &'a [f64],
-    /// Time since the previous sample, s (0: none).
-    pub elapsed: f64,
-    /// The sample is fresh (else the measured acceleration is unknown: the hold acts at
-    /// the measured state, and the next sample too).
-    pub fresh: bool,
-}
+pub(crate) use trocar_mechanism::safe_hold::{HoldSpring, HoldState};
 
 impl Sources {
     /// No controller, no blend.
@@ -216,8 +189,7 @@ impl Sources {
             hold: Contribution::ZERO,
             act: Contribution::ZERO,
             prev: Contribution::ZERO,
-            hold_pose: None,
-            qd_prev: None,
+            safe_hold: SafeHold::default(),
         }
     }
 
@@ -371,64 +343,22 @@ impl Sources {
         state: &HoldState<'_>,
         follow: bool,
     ) -> [f64; MAX_JOINTS] {
-        let (q, qd) = (state.q, state.qd);
-        let n = q.len().min(qd.len()).min(MAX_JOINTS);
         let mut h = Contribution::ZERO;
         if let Some(g) = gravity {
             h.feedforward[..g.len()].copy_from_slice(g);
         }
-        if follow || self.hold_pose.is_none() {
-            let mut a = [0.0; MAX_JOINTS];
-            a[..n].copy_from_slice(&q[..n]);
-            self.hold_pose = Some(a);
-        }
-        let lead = if spring.lead_s.is_finite() && spring.lead_s > 0.0 {
-            spring.lead_s
-        } else {
-            0.0
-        };
-        let prev = self
-            .qd_prev
-            .filter(|_| state.fresh && state.elapsed.is_finite() && state.elapsed > 0.0);
-        let anchor = self.hold_pose.get_or_insert([0.0; MAX_JOINTS]);
-        let mut damping = [0.0; MAX_JOINTS];
-        for i in 0..n {
-            let k = spring.stiffness.get(i).copied().unwrap_or(0.0);
-            let d = spring.damping.get(i).copied().unwrap_or(0.0);
-            let v = match prev {
-                Some(p) => qd[i] + lead * (qd[i] - p[i]) / state.elapsed,
-                None => qd[i],
-            };
-            let ahead = q[i] + lead * qd[i];
-            if !anchor[i].is_finite() {
-                anchor[i] = q[i];
-            }
-            let mut e = ahead - anchor[i];
-            if !e.is_finite() {
-                // A non-finite state: no spring (the safety stage handles the rest).
-                e = 0.0;
-            } else if e.abs() > spring.max_offset {
-                e = spring.max_offset.copysign(e);
-                anchor[i] = ahead - e;
-            }
-            damping[i] = -d * v;
-            h.control[i] = -k * e + damping[i];
-        }
+        let t = self.safe_hold.torque(spring, state, follow);
+        h.control.copy_from_slice(&t.control[..MAX_JOINTS]);
         self.hold = h;
-        if state.fresh && qd[..n].iter().all(|v| v.is_finite()) {
-            let mut p = [0.0; MAX_JOINTS];
-            p[..n].copy_from_slice(&qd[..n]);
-            self.qd_prev = Some(p);
-        } else {
-            self.qd_prev = None;
-        }
+        let mut damping = [0.0; MAX_JOINTS];
+        damping.copy_from_slice(&t.damping[..MAX_JOINTS]);
         damping
     }
 
     /// Forgets the hold pose: the next [`Self::set_hold`] takes the pose it is given (a
     /// restarted or faulted plant: the pose before means nothing).
     pub fn forget_hold_pose(&mut self) {
-        self.hold_pose = None;
+        self.safe_hold.forget_pose();
     }
 
     /// The sources of this tick: the blend's, or the steady one (`controller`: the active

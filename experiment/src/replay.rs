@@ -86,14 +86,29 @@ pub struct ReplaySettings {
     pub max_speed: f64,
     /// The joint hold before the first segment.
     pub hold: HoldSettings,
-    /// The controllers compute `g(q)` themselves (the implicit law at its predicted
-    /// midpoints, the explicit law at the measured state) instead of the daemon's `g(q)` of
-    /// the measured state added beside them: not what the daemon does; what its gravity
-    /// feed-forward, one sample late under one sample of delay, costs.
-    pub law_gravity: bool,
+    /// Where the gravity feed-forward comes from. As the daemon does by default: the
+    /// controller's own `g` when its law predicts the state (the implicit law with one
+    /// sample of delay: `g` at the predicted midpoints of the period the answer acts
+    /// over), otherwise `g(q)` of the measured state added beside it.
+    pub gravity: ReplayGravity,
     /// Torque-rate limit on the control part, N·m/s, sampled runs only (`[limits]
     /// rate_limit`; `None`: none).
     pub rate_limit: Option<f64>,
+}
+
+/// Source of the gravity feed-forward in a replay ([`ReplaySettings::gravity`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplayGravity {
+    /// The daemon's rule: the controller's own `g` for the implicit law with one sample of
+    /// delay, `g(q)` of the measured state otherwise.
+    #[default]
+    AsDaemon,
+    /// `g(q)` of the measured state beside every controller: one period late under one
+    /// sample of delay (what that costs).
+    Measured,
+    /// Every controller's own `g` (the explicit law's at the measured state).
+    Law,
 }
 
 impl Default for ReplaySettings {
@@ -110,7 +125,7 @@ impl Default for ReplaySettings {
             transition_s: 1.0,
             max_speed: 0.05,
             hold: HoldSettings::default(),
-            law_gravity: false,
+            gravity: ReplayGravity::AsDaemon,
             rate_limit: None,
         }
     }
@@ -143,10 +158,8 @@ pub struct ReplayResult {
 
 struct Slot {
     controller: Controller,
-    /// Control part of the last tick's torque, N·m.
+    /// Control part of the last tick's torque (beyond `g(q)` of the measured state), N·m.
     tau: [f64; MAX_JOINTS],
-    /// The controller's own `g(q)` of the last tick (zeros without it), N·m.
-    grav: [f64; MAX_JOINTS],
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -240,12 +253,19 @@ pub fn replay(
     let law = cexp.effective_law();
     let (period, h, n_sub) = cexp.timing();
     let delay = matches!(s.control, ControlMode::Sampled { delay: true, .. });
+    let law_gravity = match s.gravity {
+        ReplayGravity::AsDaemon => {
+            delay && law.kind == trocar_mechanism::LawKind::Implicit && law.delay_samples > 0
+        }
+        ReplayGravity::Measured => false,
+        ReplayGravity::Law => true,
+    };
     for (i, seg) in schedule.segments.iter().enumerate() {
         let (mech, gains) =
             build_segment(seg, i, robot, dir).map_err(|e| ExperimentError::Start(e.to_string()))?;
         let rcm = mech.rcm();
         let ctl = Controller::with_law(
-            if s.law_gravity {
+            if law_gravity {
                 mech.clone()
             } else {
                 torque_only(&mech)?
@@ -352,7 +372,6 @@ pub fn replay(
                 active = Some(Slot {
                     controller: ctl,
                     tau: [0.0; MAX_JOINTS],
-                    grav: [0.0; MAX_JOINTS],
                 });
                 blend = (s.ramp_s > 0.0).then_some((from, t));
                 if blend.is_none() {
@@ -407,7 +426,7 @@ pub fn replay(
                 let Some(slot) = slot.as_mut() else { continue };
                 let c = &mut slot.controller;
                 let r = reference.sample(t + c.reference_lead(period));
-                let flight = if s.law_gravity {
+                let flight = if law_gravity {
                     &sent_total
                 } else {
                     &sent_control
@@ -418,10 +437,12 @@ pub fn replay(
                 });
                 match res {
                     Ok((tau, grav)) => {
+                        // As the daemon: the feed-forward is `g(q)` of the measured
+                        // state; a law with its own gravity has its correction to it in
+                        // the control part (rate limited).
                         for k in 0..nq {
-                            slot.tau[k] = tau[k] - grav[k];
+                            slot.tau[k] = tau[k] - if law_gravity { g[k] } else { grav[k] };
                         }
-                        slot.grav[..nq].copy_from_slice(&grav[..nq]);
                     }
                     Err(e) => {
                         instability = Some(format!("controller at t = {t:.4} s: {e}"));
@@ -434,19 +455,6 @@ pub fn replay(
                 Src::Active => active.as_ref().map_or(hold[k], |a| a.tau[k]),
                 Src::Previous => previous.as_ref().map_or(hold[k], |a| a.tau[k]),
             };
-            let gpart = |src: Src, k: usize| match src {
-                Src::Hold => g[k],
-                Src::Active => active.as_ref().map_or(g[k], |a| a.grav[k]),
-                Src::Previous => previous.as_ref().map_or(g[k], |a| a.grav[k]),
-            };
-            let mut grav = [0.0; MAX_JOINTS];
-            for (k, v) in grav.iter_mut().enumerate().take(nq) {
-                *v = if s.law_gravity {
-                    (1.0 - w) * gpart(from, k) + w * gpart(to, k)
-                } else {
-                    g[k]
-                };
-            }
             let mut control = [0.0; MAX_JOINTS];
             for (k, c) in control.iter_mut().enumerate().take(nq) {
                 *c = (1.0 - w) * part(from, k) + w * part(to, k);
@@ -466,8 +474,8 @@ pub fn replay(
             // Total torque clamped to the effort limits; the control part as sent.
             let mut out = [0.0; MAX_JOINTS];
             for k in 0..nq {
-                out[k] = (grav[k] + control[k]).clamp(-effort[k], effort[k]);
-                sent_control[k] = out[k] - grav[k];
+                out[k] = (g[k] + control[k]).clamp(-effort[k], effort[k]);
+                sent_control[k] = out[k] - g[k];
                 sent_total[k] = out[k];
             }
             if delay {

@@ -9,7 +9,7 @@ mod common;
 use std::path::Path;
 
 use trocar_experiment::plant::PlantSpec;
-use trocar_experiment::replay::{ReplaySettings, replay};
+use trocar_experiment::replay::{ReplayGravity, ReplaySettings, replay};
 use trocar_experiment::run::{default_seed, run_on};
 use trocar_experiment::schedule::{Schedule, ScheduledSegment};
 use trocar_experiment::{ControlMode, ExperimentConfig, Trajectory};
@@ -162,8 +162,9 @@ fn a_swap_is_applied_at_its_plant_time_continuous_and_sampled() {
 }
 
 /// In continuous time the controller's own `g(q)` and the daemon's `g(q)` beside it are the
-/// same torque (both of the state at the sub-step), so `law_gravity` changes nothing there;
-/// sampled with one sample of delay they differ (the daemon's acts a period late).
+/// same torque (both of the state at the sub-step), so the gravity source changes nothing
+/// there; sampled with one sample of delay they differ (`g(q)` of the measured state acts a
+/// period late), and the daemon's rule is the law's own.
 #[test]
 fn law_gravity_is_the_same_torque_in_continuous_time_only() {
     let model = common::panda();
@@ -179,7 +180,7 @@ fn law_gravity_is_the_same_torque_in_continuous_time_only() {
         .summary
         .start_q;
     let schedule = single("relaxed_rcm", "paper_relaxed_rcm", 1.0);
-    let run = |control, law_gravity| {
+    let run = |control, gravity| {
         let r = replay(
             &model,
             &plant,
@@ -188,7 +189,7 @@ fn law_gravity_is_the_same_torque_in_continuous_time_only() {
             Path::new("."),
             &ReplaySettings {
                 control,
-                law_gravity,
+                gravity,
                 ..ReplaySettings::default()
             },
         )
@@ -197,19 +198,25 @@ fn law_gravity_is_the_same_torque_in_continuous_time_only() {
         r.figures[0]
     };
     let (a, b) = (
-        run(ControlMode::Continuous, false),
-        run(ControlMode::Continuous, true),
+        run(ControlMode::Continuous, ReplayGravity::Measured),
+        run(ControlMode::Continuous, ReplayGravity::Law),
     );
     assert!(
         (a.tip_rms / b.tip_rms - 1.0).abs() < 1e-9 && (a.rcm_max / b.rcm_max - 1.0).abs() < 1e-9,
         "{a:?} vs {b:?}"
     );
-    let (c, d) = (
-        run(ControlMode::sampled(1000.0), false),
-        run(ControlMode::sampled(1000.0), true),
+    let (c, d, e) = (
+        run(ControlMode::sampled(1000.0), ReplayGravity::Measured),
+        run(ControlMode::sampled(1000.0), ReplayGravity::Law),
+        run(ControlMode::sampled(1000.0), ReplayGravity::AsDaemon),
     );
     assert!(
         (c.tip_rms / d.tip_rms - 1.0).abs() > 1e-6,
         "sampled: {c:?} vs {d:?}"
+    );
+    assert_eq!(
+        (d.tip_rms, d.rcm_max),
+        (e.tip_rms, e.rcm_max),
+        "the daemon's rule for the implicit law"
     );
 }

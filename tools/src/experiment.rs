@@ -159,9 +159,13 @@ pub struct Args {
     /// sampled replay, N·m/s (0: none).
     #[arg(long, default_value_t = 1000.0, value_name = "NMS")]
     pub(crate) rate_limit: f64,
-    /// With `--replay`: the controllers compute `g(q)` themselves (the implicit law at its
-    /// predicted midpoints) instead of the daemon's `g(q)` of the measured state beside
-    /// them (not what the daemon does: what its late gravity feed-forward costs).
+    /// With `--replay`: `g(q)` of the measured state beside every controller, instead of
+    /// the daemon's rule (the implicit law's own `g` at its predicted midpoints under one
+    /// sample of delay): what a feed-forward one period late costs.
+    #[arg(long, requires = "replay", conflicts_with = "law_gravity")]
+    pub(crate) measured_gravity: bool,
+    /// With `--replay`: every controller computes its own `g` (the explicit law's at the
+    /// measured state).
     #[arg(long, requires = "replay")]
     pub(crate) law_gravity: bool,
     /// With `--replay`: the implicit law's disturbance-estimate time constant, s (default

@@ -12,7 +12,7 @@ use serde::Serialize;
 use trocar_dynamics::Model;
 use trocar_experiment::ControlMode;
 use trocar_experiment::plant::PlantSpec;
-use trocar_experiment::replay::{ReplayResult, ReplaySettings, replay};
+use trocar_experiment::replay::{ReplayGravity, ReplayResult, ReplaySettings, replay};
 use trocar_experiment::schedule::{Schedule, WindowBook, WindowFigures, build_segment};
 use trocar_mechanism::Law;
 use trocar_sim_plant::config::SimConfig;
@@ -243,7 +243,13 @@ pub fn run(args: &Args, schedule_path: &Path, control: ControlMode, urdf: Model)
         max_substep: args.substep,
         ramp_s: args.ramp_s,
         window_after_s: window_after,
-        law_gravity: args.law_gravity,
+        gravity: if args.measured_gravity {
+            ReplayGravity::Measured
+        } else if args.law_gravity {
+            ReplayGravity::Law
+        } else {
+            ReplayGravity::AsDaemon
+        },
         transition_s: args.transition_s,
         law,
         rate_limit: (args.rate_limit > 0.0).then_some(args.rate_limit),

@@ -399,6 +399,7 @@ impl ControlStep {
             qd: &sample.qd[..n],
             gravity: &self.gravity[..n],
             tau_in_flight: &in_flight[..n],
+            tau_sent: &self.tau[..n],
             reference: &reference,
             t: self.t,
             dt: sample.dt,

@@ -41,14 +41,22 @@ pub struct Prepared {
     /// Id of its gain set.
     pub gain_set_id: u64,
     /// The controller (not yet activated: the RT thread activates it at the swap), running
-    /// the daemon's control law. It computes the virtual mechanism's torque only: the step
-    /// adds `g(q)`, computed once per tick for every source, when
-    /// [`Prepared::gravity_compensation`] says so, and tells it every tick the control part
-    /// of the torque in flight (what was sent minus that feed-forward).
+    /// the daemon's control law. Unless [`Prepared::own_gravity`], it computes the virtual
+    /// mechanism's torque only: the step adds `g(q)` of the measured state, computed once
+    /// per tick for every source, when [`Prepared::gravity_compensation`] says so, and
+    /// tells it every tick the control part of the torque in flight (what was sent minus
+    /// that feed-forward).
     pub controller: Controller,
-    /// Whether the step adds the gravity feed-forward `g(q)` to this controller's torque
-    /// (the mechanism asks for it and the robot does not compensate gravity itself).
+    /// Whether the torque sent carries a gravity feed-forward for this controller (the
+    /// mechanism asks for it and the robot does not compensate gravity itself).
     pub gravity_compensation: bool,
+    /// Whether the controller computes its own gravity: a law that predicts the state (the
+    /// implicit law with one sample of delay) takes `g` at the predicted midpoints of the
+    /// period its answer acts over, where `g(q)` of the measured state is one period late.
+    /// The controller is then told the whole torque in flight. The step still sends `g(q)`
+    /// of the measured state as the feed-forward the rate limiter passes; the law's
+    /// correction to it is part of the control torque and rate limited with it.
+    pub own_gravity: bool,
     /// Robot frame of the instrument tip (re-basing the reference at activation).
     pub tip_frame: FrameId,
     /// What the divergence monitor watches of this mechanism.
@@ -75,10 +83,13 @@ impl Prepared {
             .frame_id(tip_name)
             .ok_or_else(|| PrepareError::TipFrame(tip_name.clone()))?;
         let gravity_compensation = mechanism.gravity_compensation() && send_gravity;
+        let own_gravity = gravity_compensation
+            && law.kind == trocar_mechanism::LawKind::Implicit
+            && law.delay_samples > 0;
         let watch = Watch::of(&mechanism, model);
-        // The same mechanism without its own `g(q)`: the step computes gravity once per
-        // tick for the hold torque and every controller it blends.
-        let torque_only = if mechanism.gravity_compensation() {
+        // Otherwise the same mechanism without its own `g(q)`: the step computes gravity
+        // once per tick for the hold torque and every controller it blends.
+        let torque_only = if mechanism.gravity_compensation() && !own_gravity {
             let mut cfg = mechanism.config().clone();
             cfg.gravity_compensation = false;
             Arc::new(Mechanism::from_config(
@@ -96,6 +107,7 @@ impl Prepared {
             gain_set_id,
             controller,
             gravity_compensation,
+            own_gravity,
             tip_frame,
             watch,
         })

@@ -130,6 +130,9 @@ pub(crate) struct TickInputs<'a> {
     /// flight while this sample's answer is computed. Each controller is told it
     /// (`set_torque_in_flight`) before it ticks.
     pub tau_in_flight: &'a [f64],
+    /// The whole torque in flight, that feed-forward included, N·m: what a controller with
+    /// its own gravity ([`super::Prepared::own_gravity`]) is told instead.
+    pub tau_sent: &'a [f64],
     /// The reference trajectory; each controller samples it at `t + reference_lead(dt)`.
     pub reference: &'a ReferenceGenerator,
     /// Controller time of the measured state, s.
@@ -411,7 +414,13 @@ impl Sources {
             return None;
         };
         let gravity = slot.gravity_compensation;
-        if let Err(e) = slot.controller.set_torque_in_flight(inputs.tau_in_flight) {
+        let own_gravity = slot.own_gravity;
+        let in_flight = if own_gravity {
+            inputs.tau_sent
+        } else {
+            inputs.tau_in_flight
+        };
+        if let Err(e) = slot.controller.set_torque_in_flight(in_flight) {
             *self.contribution_mut(which) = hold;
             return Some(e);
         }
@@ -423,9 +432,19 @@ impl Sources {
         match result {
             Ok(out) => {
                 let mut c = Contribution::ZERO;
-                c.control[..n].copy_from_slice(&out.tau[..n]);
-                if gravity {
-                    c.feedforward[..n].copy_from_slice(inputs.gravity);
+                if own_gravity {
+                    // The feed-forward stays `g(q)` of the measured state; the law's
+                    // correction to it (its `g` at the predicted midpoints minus that)
+                    // goes with the control part through the torque-rate limiter.
+                    for j in 0..n {
+                        c.control[j] = out.tau[j] - inputs.gravity[j];
+                        c.feedforward[j] = inputs.gravity[j];
+                    }
+                } else {
+                    c.control[..n].copy_from_slice(&out.tau[..n]);
+                    if gravity {
+                        c.feedforward[..n].copy_from_slice(inputs.gravity);
+                    }
                 }
                 c.energy = out.stored_energy;
                 *self.contribution_mut(which) = c;

@@ -3,7 +3,7 @@
 //! lockstep paced at real time, with a mechanism swap; `trocarctl experiment --replay`
 //! of its watch report, sampled at 1 kHz, gives the daemon's per-segment figures (the
 //! replay models the daemon's loop, start and swap), and its continuous-time replay is
-//! near them.
+//! within 5 % of them.
 #![allow(clippy::unwrap_used)]
 
 use std::process::{Command, Stdio};
@@ -117,9 +117,10 @@ fn the_sampled_replay_gives_the_daemons_figures_per_segment() {
                 (d / s - 1.0).abs() < 0.005,
                 "window {i} {key}: daemon {d:e}, replay {s:e}\n{out}"
             );
-            // Against continuous time: the sampled loop's own difference, a few per cent.
+            // Against continuous time: the sampled loop's own difference, within the 5 %
+            // the 1 kHz loop is held to (1.4 % at most in a quiet run).
             assert!(
-                (d / c - 1.0).abs() < 0.15,
+                (d / c - 1.0).abs() < 0.05,
                 "window {i} {key}: daemon {d:e}, continuous {c:e}\n{out}"
             );
         }

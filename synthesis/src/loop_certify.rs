@@ -234,7 +234,8 @@ pub fn certify_loop(
 }
 
 /// Lowest control rate (Hz) at which the implemented loop with `law` (one sample of delay,
-/// exact inertia) is stable at every pose, searched on a log grid from 20 kHz down to 10 Hz
+/// exact inertia, a velocity low-pass at `velocity_filter_hz`, 0: none) is stable at every
+/// pose, searched on a log grid from 20 kHz down to 10 Hz
 /// (49 points) and refined by bisection to 0.1 % at the first unstable grid point: the
 /// answer is the lowest rate such that every grid rate above it is stable. `None` if
 /// unstable at 20 kHz; `Some(10.0)` if stable all the way down.
@@ -243,9 +244,14 @@ pub fn lowest_loop_rate(
     k: &[f64],
     c: &[f64],
     law: LawKind,
+    velocity_filter_hz: f64,
 ) -> Result<Option<f64>, SynthesisError> {
     let stable = |rate: f64| -> Result<bool, SynthesisError> {
-        Ok(worst_loop_radius(poses, k, c, &LoopSpec::daemon(law, rate))?.0 < 1.0)
+        let spec = LoopSpec {
+            velocity_filter_hz,
+            ..LoopSpec::daemon(law, rate)
+        };
+        Ok(worst_loop_radius(poses, k, c, &spec)?.0 < 1.0)
     };
     let (hi, lo, count) = (20_000.0_f64, 10.0_f64, 49);
     let ratio = (lo / hi).powf(1.0 / (count - 1) as f64);

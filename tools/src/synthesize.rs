@@ -85,6 +85,17 @@ pub struct Common {
     /// Control law of the sampled controller the discrete certificate models.
     #[arg(long, default_value = "implicit", value_name = "implicit|explicit")]
     pub(crate) law: LawKind,
+    /// Cut-off of the controller's low-pass on the measured velocity, Hz, that the discrete
+    /// certificate (and `--track`) models: the daemon's `[controller] velocity_filter_hz`
+    /// (0: none, the default). Needs --control-rate.
+    #[arg(
+        long,
+        value_name = "HZ",
+        requires = "control_rate",
+        allow_negative_numbers = true,
+        default_value_t = trocar_mechanism::velocity_filter::DEFAULT_CUTOFF_HZ
+    )]
+    pub(crate) velocity_filter: f64,
     /// Print the result as one JSON object.
     #[arg(long)]
     pub(crate) json: bool,
@@ -195,13 +206,26 @@ fn linearized(p: &Problem) -> Vec<LinearizedPose> {
     p.poses.iter().map(|d| d.linearized.clone()).collect()
 }
 
-fn check_rate(rate: Option<f64>) -> Result<()> {
-    if let Some(r) = rate
+fn check_rate(c: &Common) -> Result<()> {
+    if let Some(r) = c.control_rate
         && !(r.is_finite() && r > 0.0)
     {
         bail!("--control-rate {r}: must be a positive number of Hz");
     }
+    let f = c.velocity_filter;
+    if !(f.is_finite() && f >= 0.0) {
+        bail!("--velocity-filter {f}: must be a cut-off >= 0 Hz (0: no filter)");
+    }
     Ok(())
+}
+
+/// What the discrete certificate checks at `rate_hz`: the defaults with the law and the
+/// velocity filter of `c`.
+fn loop_certify_spec(c: &Common, rate_hz: f64, w1: f64) -> LoopCertifySpec {
+    LoopCertifySpec {
+        velocity_filter_hz: c.velocity_filter,
+        ..LoopCertifySpec::new(rate_hz, c.law, w1)
+    }
 }
 
 /// Parses `--w1` (one value or a comma-separated list).
@@ -388,13 +412,8 @@ pub(crate) fn design(
     let (loop_cert, lowest_rate) = match c.control_rate {
         Some(rate) => {
             let lps = loop_poses(&p.mech, poses);
-            let cert = certify_loop(
-                &lps,
-                &result.k,
-                &result.c,
-                &LoopCertifySpec::new(rate, c.law, w1),
-            )?;
-            let lowest = lowest_loop_rate(&lps, &result.k, &result.c, c.law)?;
+            let cert = certify_loop(&lps, &result.k, &result.c, &loop_certify_spec(c, rate, w1))?;
+            let lowest = lowest_loop_rate(&lps, &result.k, &result.c, c.law, c.velocity_filter)?;
             (Some(cert), lowest)
         }
         None => (
@@ -475,6 +494,11 @@ pub(crate) fn gain_file_text(args: &Args, p: &Problem, d: &Design, name: &str) -
 
 fn rate_model(c: &Common) -> String {
     match c.control_rate {
+        Some(_) if c.velocity_filter > 0.0 => format!(
+            "{} law, one sample of delay, {} Hz velocity filter",
+            c.law.name(),
+            c.velocity_filter
+        ),
         Some(_) => format!("{} law, one sample of delay", c.law.name()),
         None => "explicit law, one sample of delay".into(),
     }
@@ -538,7 +562,7 @@ fn export_poses(
 pub fn run(args: Args) -> Result<()> {
     single_threaded_blas();
     let c = &args.common;
-    check_rate(c.control_rate)?;
+    check_rate(c)?;
     let w1s = parse_w1(&c.w1)?;
     let p = load_problem(c)?;
     let poses = linearized(&p);
@@ -689,6 +713,7 @@ pub(crate) fn track(args: &Args, p: &Problem, d: &Design) -> Result<Tracking> {
         control,
         law: trocar_mechanism::Law {
             kind: c.law,
+            velocity_filter_hz: c.velocity_filter,
             ..trocar_mechanism::Law::default()
         },
         record: false,
@@ -717,7 +742,7 @@ pub(crate) fn track(args: &Args, p: &Problem, d: &Design) -> Result<Tracking> {
 pub fn check(args: CheckArgs) -> Result<()> {
     single_threaded_blas();
     let c = &args.common;
-    check_rate(c.control_rate)?;
+    check_rate(c)?;
     let w1s = parse_w1(&c.w1)?;
     let [w1] = w1s[..] else {
         bail!("gains check takes one --w1, got '{}'", c.w1);
@@ -747,12 +772,12 @@ pub fn check(args: CheckArgs) -> Result<()> {
             &lps,
             gains.k(),
             gains.c(),
-            &LoopCertifySpec::new(rate, c.law, w1),
+            &loop_certify_spec(c, rate, w1),
         )?),
         None => None,
     };
     let lowest = match c.control_rate {
-        Some(_) => lowest_loop_rate(&lps, gains.k(), gains.c(), c.law)?,
+        Some(_) => lowest_loop_rate(&lps, gains.k(), gains.c(), c.law, c.velocity_filter)?,
         None => lowest_stable_rate(&poses, gains.k(), gains.c(), &RateSearch::default())?,
     };
     let ok = cert.is_ok() && loop_cert.as_ref().is_none_or(|l| l.is_ok());

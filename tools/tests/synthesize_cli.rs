@@ -301,6 +301,62 @@ fn gains_check_reports_the_implemented_loop_and_refuses_a_diverging_set() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// `--velocity-filter HZ` puts the daemon's velocity low-pass into the certified loop: the
+/// JSON report carries it, a cut-off too low for the gains is refused, and a bad cut-off
+/// or one without a rate is refused, naming the flag.
+#[test]
+fn gains_check_models_the_velocity_filter() {
+    let dir = scratch("filter");
+    let task = one_pose_task(&dir, "");
+    let check = |extra: &[&str]| {
+        let mut args = vec![
+            "gains",
+            "check",
+            "config/gains/paper_pe_w20.toml",
+            "--mechanism",
+            "prismatic_extension",
+            "--task",
+            task.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        trocarctl(&args)
+    };
+    let report = |extra: &[&str]| {
+        let out = check(extra);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["loop_certificate"].clone()
+    };
+    let plain = report(&["--control-rate", "1000"]);
+    let filtered = report(&["--control-rate", "1000", "--velocity-filter", "30"]);
+    assert_eq!(plain["spec"]["velocity_filter_hz"].as_f64(), Some(0.0));
+    assert_eq!(filtered["spec"]["velocity_filter_hz"].as_f64(), Some(30.0));
+    let desc = filtered["description"].as_str().unwrap();
+    assert!(desc.contains("velocity low-pass 30 Hz"), "{desc}");
+    let (a, b) = (
+        plain["worst_radius"].as_f64().unwrap(),
+        filtered["worst_radius"].as_f64().unwrap(),
+    );
+    assert!(a < 1.0 && b < 1.0, "{a} {b}");
+    // A low-pass too slow for the set's damping (10 Hz: 16 ms of lag) is refused, the pose
+    // and the radius named; without it the same set is certified.
+    let out = check(&["--control-rate", "1000", "--velocity-filter", "10"]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("failed certification"), "{err}");
+    assert!(err.contains("at 1000 Hz: radius 1.0"), "{err}");
+    let out = check(&["--control-rate", "1000", "--velocity-filter", "-5"]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("--velocity-filter -5"), "{err}");
+    let out = check(&["--velocity-filter", "30"]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("--control-rate"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn objectives_and_a_sweep_from_the_command_line() {
     let dir = scratch("sweep");

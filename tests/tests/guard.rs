@@ -599,14 +599,15 @@ fn counters_match_independent_counts() {
         plant.run(100).unwrap();
     }
     plant.run(50).unwrap();
-    log.drain().unwrap();
+    // Every answer is in (the plant waited for each); the last ticks' telemetry, published
+    // after the answer, and the status may still be on their way.
+    let answered = plant.received.len() as u64;
+    log.drain_until(t, "the last answered tick", |s| s.tick + 1 == answered)
+        .unwrap();
     let last = *log.samples.last().unwrap();
     assert_eq!(last.misses - base, skipped, "telemetry misses");
-    let answered = plant.received.len() as u64;
     let st = rig
-        .wait_status(Duration::from_secs(5), "caught up", |s| {
-            s.tick == last.tick + 1
-        })
+        .wait_status(t, "caught up", |s| s.tick == answered)
         .unwrap();
     eprintln!(
         "counters: skipped {skipped} (daemon {}), plant faults {plant_faults} (daemon {}), answers {answered} (daemon ticks {})",

@@ -52,12 +52,13 @@ pub struct HoldSettings {
 }
 
 impl Default for HoldSettings {
-    /// The daemon's defaults with `config/trocard-1khz.toml`'s damping.
+    /// The daemon's `[hold]` defaults (`trocar_mechanism::safe_hold`).
     fn default() -> Self {
+        use trocar_mechanism::safe_hold;
         HoldSettings {
-            stiffness: vec![200.0, 200.0, 200.0, 200.0, 20.0, 20.0, 5.0],
-            damping: vec![20.0, 20.0, 20.0, 20.0, 3.0, 3.0, 1.0],
-            max_offset: 0.1,
+            stiffness: safe_hold::DEFAULT_STIFFNESS.to_vec(),
+            damping: safe_hold::DEFAULT_DAMPING.to_vec(),
+            max_offset: safe_hold::DEFAULT_MAX_OFFSET,
         }
     }
 }

@@ -5,6 +5,19 @@
 
 use crate::mechanism::MAX_JOINTS;
 
+/// Default joint damping `D` of the hold on the Panda with instrument (7 joints),
+/// N·m·s/rad: `M^-1 D T` stays below about 0.2 at 1 kHz (the daemon's `[hold] damping`).
+pub const DEFAULT_DAMPING: [f64; 7] = [20.0, 20.0, 20.0, 20.0, 3.0, 3.0, 1.0];
+
+/// Default joint stiffness `K` of the hold (7 joints), N·m/rad: with
+/// [`DEFAULT_DAMPING`], joints 1–4 near 10 rad/s at a damping ratio about 0.5 on the
+/// Panda's shoulder inertia (about 2 kg·m²); `K·T·1.5` (the spring's lag at 1 kHz with one
+/// sample of delay, a negative damping) below 2 % of `D` (the daemon's `[hold] stiffness`).
+pub const DEFAULT_STIFFNESS: [f64; 7] = [200.0, 200.0, 200.0, 200.0, 20.0, 20.0, 5.0];
+
+/// Default largest spring deflection of the hold, rad (the daemon's `[hold] max_offset`).
+pub const DEFAULT_MAX_OFFSET: f64 = 0.1;
+
 /// The hold's joint spring-damper (dims `n`).
 #[derive(Debug, Clone, Copy)]
 pub struct HoldSpring<'a> {

@@ -241,14 +241,11 @@ pub struct HoldSection {
 
 impl Default for HoldSection {
     fn default() -> Self {
+        use trocar_mechanism::safe_hold;
         Self {
-            // M^-1 D dt stays below about 0.2 at 1 kHz on the Panda with instrument.
-            damping: vec![20.0, 20.0, 20.0, 20.0, 3.0, 3.0, 1.0],
-            // With the damping above: joints 1–4 near 10 rad/s at a damping ratio about
-            // 0.5 on the Panda's shoulder inertia (about 2 kg·m²); K·T·1.5 (the spring's
-            // lag at 1 kHz with one sample of delay, a negative damping) below 2 % of `D`.
-            stiffness: vec![200.0, 200.0, 200.0, 200.0, 20.0, 20.0, 5.0],
-            max_offset: 0.1,
+            damping: safe_hold::DEFAULT_DAMPING.to_vec(),
+            stiffness: safe_hold::DEFAULT_STIFFNESS.to_vec(),
+            max_offset: safe_hold::DEFAULT_MAX_OFFSET,
             gravity_compensation: true,
         }
     }

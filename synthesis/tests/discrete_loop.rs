@@ -13,7 +13,7 @@ use trocar_mechanism::{Controller, GainSet, Law, LawKind, Reference};
 use trocar_synthesis::*;
 
 mod common;
-use common::{loop_poses, model_start, setup, tip};
+use common::{LinearPlant, loop_pose, loop_poses, model_start, setup, tip};
 
 #[test]
 fn paper_gains_at_1khz_explicit_diverges_implicit_is_stable_with_margins() {
@@ -157,11 +157,7 @@ fn linear_model_matches_the_controller() {
     let g = GainSet::preset(&mech, "paper_pe_w20").unwrap();
     let nq = mech.n_joints();
     let pose = &poses[4];
-    let lp = LoopPose {
-        pose: &pose.linearized,
-        n_robot: nq,
-        joint_damping: &[],
-    };
+    let lp = loop_pose(pose, nq);
     let t = 1e-3;
     let spec = LoopSpec::daemon(LawKind::Implicit, 1000.0);
     let lm = loop_matrices(&lp, g.k(), g.c(), 1.0, &spec).unwrap();
@@ -176,28 +172,19 @@ fn linear_model_matches_the_controller() {
     let q_star: Vec<f64> = pose.solution.q_e.as_slice()[..nq].to_vec();
     let r = Reference::fixed(tip(&mech, &q_star));
     ctl.activate(&q_star, &vec![0.0; nq], &r).unwrap();
-    let m = pose.linearized.m_e.view((0, 0), (nq, nq)).into_owned();
-    let minv = m.clone().try_inverse().unwrap();
     let eps = 1e-6;
-    let mut dq = DVector::from_fn(nq, |i, _| eps * ((i as f64) * 0.7).sin());
-    let mut dv = DVector::zeros(nq);
+    let dq = DVector::from_fn(nq, |i, _| eps * ((i as f64) * 0.7).sin());
+    let dv = DVector::zeros(nq);
     // Gravity: the controller compensates it; the linear plant has none, so the torque in
     // flight is taken without its gravity feed-forward.
-    let (mut s, mut flight) = model_start(&ctl, &mech, pose, &dq, &dv, lm.phi.nrows());
+    let (mut s, flight) = model_start(&ctl, &mech, pose, &dq, &dv, lm.phi.nrows());
+    let mut plant = LinearPlant::new(pose, nq, dq, dv, flight);
     let mut q_seq = Vec::new();
     let mut s_seq = Vec::new();
     for _ in 0..300 {
-        let q: Vec<f64> = (0..nq).map(|i| q_star[i] + dq[i]).collect();
-        let v: Vec<f64> = dv.iter().copied().collect();
-        q_seq.push(dq.clone());
+        q_seq.push(plant.dq.clone());
         s_seq.push(s.rows(0, nq).into_owned());
-        let out = *ctl.tick(&q, &v, &r, 0.0, t).unwrap();
-        let tau: DVector<f64> = DVector::from_fn(nq, |i, _| out.tau[i] - out.tau_gravity[i]);
-        // Exact ZOH of M q'' = flight over the period.
-        let a = &minv * &flight;
-        dq += &dv * t + &a * (0.5 * t * t);
-        dv += &a * t;
-        flight = tau;
+        plant.step(&mut ctl, &r, t, None);
         s = &lm.phi * &s;
     }
     let peak = q_seq.iter().map(|x| x.amax()).fold(0.0, f64::max);

@@ -17,7 +17,7 @@ use trocar_mechanism::{Controller, GainSet, Law, LawKind, Reference};
 use trocar_synthesis::*;
 
 mod common;
-use common::{loop_poses, model_start, setup, tip};
+use common::{LinearPlant, assert_certified, loop_pose, loop_poses, model_start, setup, tip};
 
 fn with_observer(spec: LoopSpec, observer_s: f64) -> LoopSpec {
     LoopSpec { observer_s, ..spec }
@@ -75,11 +75,7 @@ fn linear_model_with_estimate_matches_the_controller() {
     let g = GainSet::preset(&mech, "paper_pe_w20").unwrap();
     let nq = mech.n_joints();
     let pose = &poses[4];
-    let lp = LoopPose {
-        pose: &pose.linearized,
-        n_robot: nq,
-        joint_damping: &[],
-    };
+    let lp = loop_pose(pose, nq);
     let t = 1e-3;
     let tau_o = 5e-3;
     let spec = with_observer(LoopSpec::daemon(LawKind::Implicit, 1000.0), tau_o);
@@ -96,29 +92,20 @@ fn linear_model_with_estimate_matches_the_controller() {
     let q_star: Vec<f64> = pose.solution.q_e.as_slice()[..nq].to_vec();
     let r = Reference::fixed(tip(&mech, &q_star));
     ctl.activate(&q_star, &vec![0.0; nq], &r).unwrap();
-    let m = pose.linearized.m_e.view((0, 0), (nq, nq)).into_owned();
-    let minv = m.clone().try_inverse().unwrap();
     // A small constant force (N) at the exogenous points (tip and base), on the plant only.
     let pd = pose.linearized.j_d.nrows();
     let fd = DVector::from_fn(pd, |i, _| 1e-3 * (1.0 + 0.3 * i as f64).cos());
     let jdr = pose.linearized.j_d.view((0, 0), (pd, nq)).into_owned();
     let f_gen = jdr.transpose() * &fd;
-    let mut dq = DVector::<f64>::zeros(nq);
-    let mut dv = DVector::<f64>::zeros(nq);
-    let (mut s, mut flight) = model_start(&ctl, &mech, pose, &dq, &dv, lm.phi.nrows());
+    let (dq, dv) = (DVector::<f64>::zeros(nq), DVector::<f64>::zeros(nq));
+    let (mut s, flight) = model_start(&ctl, &mech, pose, &dq, &dv, lm.phi.nrows());
+    let mut plant = LinearPlant::new(pose, nq, dq, dv, flight);
     let (mut q_seq, mut s_seq, mut d_seq, mut sd_seq) = (vec![], vec![], vec![], vec![]);
     for _ in 0..400 {
-        let q: Vec<f64> = (0..nq).map(|i| q_star[i] + dq[i]).collect();
-        let v: Vec<f64> = dv.iter().copied().collect();
-        q_seq.push(dq.clone());
+        q_seq.push(plant.dq.clone());
         s_seq.push(s.rows(0, nq).into_owned());
-        let out = *ctl.tick(&q, &v, &r, 0.0, t).unwrap();
+        plant.step(&mut ctl, &r, t, Some(&f_gen));
         d_seq.push(DVector::from_column_slice(ctl.disturbance_estimate()));
-        let tau = DVector::from_fn(nq, |i, _| out.tau[i] - out.tau_gravity[i]);
-        let a = &minv * (&flight + &f_gen);
-        dq += &dv * t + &a * (0.5 * t * t);
-        dv += &a * t;
-        flight = tau;
         sd_seq.push(&est * &s);
         s = &lm.phi * &s + &lm.bw * &fd;
     }
@@ -166,11 +153,7 @@ fn constant_force_is_rejected_by_the_prediction() {
         let nq = mech.n_joints();
         for pose in poses.iter().step_by(4) {
             let p = &pose.linearized;
-            let lp = LoopPose {
-                pose: p,
-                n_robot: nq,
-                joint_damping: &[],
-            };
+            let lp = loop_pose(pose, nq);
             let ne = p.m_e.nrows();
             let pd = p.j_d.nrows();
             let fd = DVector::from_fn(pd, |i, _| (0.7 * i as f64 + 0.2).sin());
@@ -255,11 +238,7 @@ fn force_response_matches_continuous_time_with_the_estimate() {
     let w1 = DMatrix::from_diagonal_element(6, 6, 20.0);
     let w2 = DMatrix::zeros(6, 6);
     for pose in &poses {
-        let lp = LoopPose {
-            pose: &pose.linearized,
-            n_robot: nq,
-            joint_damping: &[],
-        };
+        let lp = loop_pose(pose, nq);
         let model = PoseModel::new(lp.pose, f64::INFINITY, None).unwrap();
         let (a, b, c) = (
             model.closed_loop(g.k(), g.c()),
@@ -323,20 +302,8 @@ fn paper_gains_stay_certified_with_the_estimate() {
         let lps = loop_poses(&poses, mech.n_joints());
         for tau_o in [2e-3, 5e-3, 2e-2] {
             let spec = with_observer(LoopSpec::daemon(LawKind::Implicit, 1000.0), tau_o);
-            let (r, _) = worst_loop_radius(&lps, g.k(), g.c(), &spec).unwrap();
-            let slow = LoopSpec {
-                period_s: 2e-3,
-                ..spec
-            };
-            let (r2, _) = worst_loop_radius(&lps, g.k(), g.c(), &slow).unwrap();
-            let map = margin_map(&lps, g.k(), g.c(), &spec, &[0.5, 0.75, 1.25, 1.5], &[0]).unwrap();
-            println!(
-                "{gains}, estimate {tau_o} s: radius {r:.6}, at 2T {r2:.6}, inertia 0.5..1.5 {map:?}"
-            );
-            assert!(r < 1.0 && r2 < 1.0, "{gains} {tau_o}: {r} {r2}");
-            for row in &map {
-                assert!(row[0] < 1.0, "{gains} {tau_o}: {map:?}");
-            }
+            let what = format!("{gains}, estimate {tau_o} s");
+            assert_certified(&lps, g.k(), g.c(), &spec, &what);
         }
     }
 }

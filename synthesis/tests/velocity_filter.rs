@@ -18,7 +18,7 @@ use trocar_synthesis::discrete::loop_eigenvalues;
 use trocar_synthesis::*;
 
 mod common;
-use common::{loop_poses, model_start, setup, tip};
+use common::{LinearPlant, assert_certified, loop_pose, loop_poses, model_start, setup, tip};
 
 /// The cut-off `config/trocard-1khz.toml` runs, Hz.
 const DAEMON_DEFAULT_HZ: f64 = trocar_mechanism::velocity_filter::FRANKA_ENCODER_CUTOFF_HZ;
@@ -109,11 +109,7 @@ fn linear_model_with_filter_matches_the_controller() {
     let g = GainSet::preset(&mech, "paper_pe_w20").unwrap();
     let nq = mech.n_joints();
     let pose = &poses[4];
-    let lp = LoopPose {
-        pose: &pose.linearized,
-        n_robot: nq,
-        joint_damping: &[],
-    };
+    let lp = loop_pose(pose, nq);
     let t = 1e-3;
     let fc = 60.0;
     let spec = with_filter(LoopSpec::daemon(LawKind::Implicit, 1000.0), fc);
@@ -139,36 +135,29 @@ fn linear_model_with_filter_matches_the_controller() {
     let m = pose.linearized.m_e.view((0, 0), (nq, nq)).into_owned();
     let q_star: Vec<f64> = pose.solution.q_e.as_slice()[..nq].to_vec();
     let r = Reference::fixed(tip(&mech, &q_star));
-    let mut dq = DVector::<f64>::zeros(nq);
-    let mut dv = DVector::from_fn(nq, |i, _| 1e-3 * (0.9 * i as f64 + 0.4).sin());
+    let dq = DVector::<f64>::zeros(nq);
+    let dv = DVector::from_fn(nq, |i, _| 1e-3 * (0.9 * i as f64 + 0.4).sin());
     let v0: Vec<f64> = dv.iter().copied().collect();
     ctl.activate(&q_star, &v0, &r).unwrap();
     assert_eq!(ctl.filtered_velocity(), &v0[..]);
-    let minv = m.clone().try_inverse().unwrap();
     let pd = pose.linearized.j_d.nrows();
     let fd = DVector::from_fn(pd, |i, _| 1e-3 * (1.0 + 0.3 * i as f64).cos());
     let jdr = pose.linearized.j_d.view((0, 0), (pd, nq)).into_owned();
     let f_gen = jdr.transpose() * &fd;
-    let (mut s, mut flight) = model_start(&ctl, &mech, pose, &dq, &dv, lm.phi.nrows());
+    let (mut s, flight) = model_start(&ctl, &mech, pose, &dq, &dv, lm.phi.nrows());
     // The filter starts at the activation velocity; the estimate at zero (the model keeps
     // `w = d̂ - β M v_m / T`, and the first tick has no prediction to judge).
     s.rows_mut(at, nq).copy_from(&dv);
     let beta = t / (law.disturbance_observer_s + t);
     let w0 = -(&m * &dv) * (beta / t);
     s.rows_mut(lm.observer_at.unwrap(), nq).copy_from(&w0);
+    let mut plant = LinearPlant::new(pose, nq, dq, dv, flight);
     let (mut q_seq, mut s_seq, mut vf_seq, mut svf_seq) = (vec![], vec![], vec![], vec![]);
     for _ in 0..300 {
-        let q: Vec<f64> = (0..nq).map(|i| q_star[i] + dq[i]).collect();
-        let v: Vec<f64> = dv.iter().copied().collect();
-        q_seq.push(dq.clone());
+        q_seq.push(plant.dq.clone());
         s_seq.push(s.rows(0, nq).into_owned());
-        let out = *ctl.tick(&q, &v, &r, 0.0, t).unwrap();
+        plant.step(&mut ctl, &r, t, Some(&f_gen));
         vf_seq.push(DVector::from_column_slice(ctl.filtered_velocity()));
-        let tau = DVector::from_fn(nq, |i, _| out.tau[i] - out.tau_gravity[i]);
-        let a = &minv * (&flight + &f_gen);
-        dq += &dv * t + &a * (0.5 * t * t);
-        dv += &a * t;
-        flight = tau;
         s = &lm.phi * &s + &lm.bw * &fd;
         svf_seq.push(s.rows(at, nq).into_owned());
     }
@@ -256,19 +245,7 @@ fn paper_gains_stay_certified_with_the_filter() {
             LoopSpec::daemon(LawKind::Implicit, 1000.0),
             DAEMON_DEFAULT_HZ,
         );
-        let (r, _) = worst_loop_radius(&lps, g.k(), g.c(), &spec).unwrap();
-        let slow = LoopSpec {
-            period_s: 2e-3,
-            ..spec
-        };
-        let (r2, _) = worst_loop_radius(&lps, g.k(), g.c(), &slow).unwrap();
-        let map = margin_map(&lps, g.k(), g.c(), &spec, &[0.5, 0.75, 1.25, 1.5], &[0]).unwrap();
-        println!(
-            "{gains}, filter {DAEMON_DEFAULT_HZ} Hz: radius {r:.6}, at 2T {r2:.6}, inertia 0.5..1.5 {map:?}"
-        );
-        assert!(r < 1.0 && r2 < 1.0, "{gains}: {r} {r2}");
-        for row in &map {
-            assert!(row[0] < 1.0, "{gains}: {map:?}");
-        }
+        let what = format!("{gains}, filter {DAEMON_DEFAULT_HZ} Hz");
+        assert_certified(&lps, g.k(), g.c(), &spec, &what);
     }
 }

@@ -1,12 +1,15 @@
 //! Helpers shared by the implemented-loop tests (`discrete_loop.rs`,
-//! `disturbance_observer.rs`): the paper's task on the Panda + instrument model.
+//! `disturbance_observer.rs`, `velocity_filter.rs`): the paper's task on the Panda +
+//! instrument model, and the real controller driving a linear plant of a design pose.
 #![allow(dead_code, clippy::unwrap_used)]
 
 use std::sync::Arc;
 
-use nalgebra::DVector;
-use trocar_mechanism::{Controller, Mechanism};
-use trocar_synthesis::{DesignPose, LoopPose, TaskSpec, design_poses};
+use nalgebra::{DMatrix, DVector};
+use trocar_mechanism::{Controller, Mechanism, Reference};
+use trocar_synthesis::{
+    DesignPose, LoopPose, LoopSpec, TaskSpec, design_poses, margin_map, worst_loop_radius,
+};
 
 /// The mechanism preset `name` on `models/panda_instrument.urdf` and the design poses of
 /// `config/tasks/paper_grid.toml`.
@@ -20,16 +23,36 @@ pub fn setup(name: &str) -> (Arc<Mechanism>, Vec<DesignPose>) {
     (mech, poses)
 }
 
+/// A design pose as the loop pose of a robot with `nq` joints and no joint damping.
+pub fn loop_pose(pose: &DesignPose, nq: usize) -> LoopPose<'_> {
+    LoopPose {
+        pose: &pose.linearized,
+        n_robot: nq,
+        joint_damping: &[],
+    }
+}
+
 /// The design poses as loop poses of a robot with `nq` joints and no joint damping.
 pub fn loop_poses(poses: &[DesignPose], nq: usize) -> Vec<LoopPose<'_>> {
-    poses
-        .iter()
-        .map(|p| LoopPose {
-            pose: &p.linearized,
-            n_robot: nq,
-            joint_damping: &[],
-        })
-        .collect()
+    poses.iter().map(|p| loop_pose(p, nq)).collect()
+}
+
+/// Asserts the loop `spec` with gains `(k, c)` stable at every pose of `lps`: at its
+/// period, at twice it, and with the inertia model scaled by 0.5, 0.75, 1.25 and 1.5;
+/// prints the radii after `what`.
+pub fn assert_certified(lps: &[LoopPose], k: &[f64], c: &[f64], spec: &LoopSpec, what: &str) {
+    let (r, _) = worst_loop_radius(lps, k, c, spec).unwrap();
+    let slow = LoopSpec {
+        period_s: 2.0 * spec.period_s,
+        ..*spec
+    };
+    let (r2, _) = worst_loop_radius(lps, k, c, &slow).unwrap();
+    let map = margin_map(lps, k, c, spec, &[0.5, 0.75, 1.25, 1.5], &[0]).unwrap();
+    println!("{what}: radius {r:.6}, at 2T {r2:.6}, inertia 0.5..1.5 {map:?}");
+    assert!(r < 1.0 && r2 < 1.0, "{what}: {r} {r2}");
+    for row in &map {
+        assert!(row[0] < 1.0, "{what}: {map:?}");
+    }
 }
 
 /// The tip frame's position at the joint configuration `q` (m, base frame).
@@ -77,4 +100,59 @@ pub fn model_start(
         flight[i] = fl[i] - g0[i];
     }
     (s, flight)
+}
+
+/// A linear plant of a design pose, `M q̈ = τ + f` about the pose's joint solution `q*`
+/// (no gravity, no damping), driven by the real controller with one sample of delay: each
+/// period the torque in flight acts (zero-order hold, integrated exactly) while the
+/// controller's answer to the state at the period's start becomes the next one.
+pub struct LinearPlant {
+    /// The pose's joint solution `q*`, rad.
+    pub q_star: Vec<f64>,
+    /// `M^-1` of the pose's robot block.
+    pub minv: DMatrix<f64>,
+    /// Joint offsets from `q*`, rad.
+    pub dq: DVector<f64>,
+    /// Joint velocities, rad/s.
+    pub dv: DVector<f64>,
+    /// The torque in flight without its gravity part, N·m.
+    pub flight: DVector<f64>,
+}
+
+impl LinearPlant {
+    /// The plant of `pose` at `(q* + dq, dv)` with `flight` in flight.
+    pub fn new(
+        pose: &DesignPose,
+        nq: usize,
+        dq: DVector<f64>,
+        dv: DVector<f64>,
+        flight: DVector<f64>,
+    ) -> Self {
+        let m = pose.linearized.m_e.view((0, 0), (nq, nq)).into_owned();
+        LinearPlant {
+            q_star: pose.solution.q_e.as_slice()[..nq].to_vec(),
+            minv: m.try_inverse().unwrap(),
+            dq,
+            dv,
+            flight,
+        }
+    }
+
+    /// One period of `t` s: `ctl` ticks on the present state (reference `r`), the torque
+    /// in flight plus the generalised force `f` (N·m; `None`: none) acts, and the
+    /// controller's torque without its `g` (the plant has no gravity) goes in flight.
+    pub fn step(&mut self, ctl: &mut Controller, r: &Reference, t: f64, f: Option<&DVector<f64>>) {
+        let nq = self.q_star.len();
+        let q: Vec<f64> = (0..nq).map(|i| self.q_star[i] + self.dq[i]).collect();
+        let v: Vec<f64> = self.dv.iter().copied().collect();
+        let out = *ctl.tick(&q, &v, r, 0.0, t).unwrap();
+        let tau = DVector::from_fn(nq, |i, _| out.tau[i] - out.tau_gravity[i]);
+        let a = match f {
+            Some(f) => &self.minv * (&self.flight + f),
+            None => &self.minv * &self.flight,
+        };
+        self.dq += &self.dv * t + &a * (0.5 * t * t);
+        self.dv += &a * t;
+        self.flight = tau;
+    }
 }

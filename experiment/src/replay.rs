@@ -87,10 +87,11 @@ pub struct ReplaySettings {
     pub max_speed: f64,
     /// The joint hold before the first segment.
     pub hold: HoldSettings,
-    /// Where the gravity feed-forward comes from. As the daemon does by default: the
-    /// controller's own `g` when its law predicts the state (the implicit law with one
-    /// sample of delay: `g` at the predicted midpoints of the period the answer acts
-    /// over), otherwise `g(q)` of the measured state added beside it.
+    /// Which gravity the controllers answer with. The feed-forward sent beside the
+    /// control part is always `g(q)` of the measured state; as the daemon does by default,
+    /// a controller whose law predicts the state (the implicit law with one sample of
+    /// delay) computes its own `g` at the predicted midpoints of the period the answer
+    /// acts over, and its correction to `g(q)` is part of its (rate-limited) control part.
     pub gravity: ReplayGravity,
     /// Torque-rate limit on the control part, N·m/s, sampled runs only (`[limits]
     /// rate_limit`; `None`: none).
@@ -102,7 +103,8 @@ pub struct ReplaySettings {
 #[serde(rename_all = "snake_case")]
 pub enum ReplayGravity {
     /// The daemon's rule: the controller's own `g` for the implicit law with one sample of
-    /// delay, `g(q)` of the measured state otherwise.
+    /// delay (its correction to `g(q)` in the control part), `g(q)` of the measured state
+    /// alone otherwise.
     #[default]
     AsDaemon,
     /// `g(q)` of the measured state beside every controller: one period late under one

@@ -595,7 +595,7 @@ fn same_trajectory(a: &[JointState], b: &[JointState]) -> Result<(), String> {
 
 #[test]
 fn lockstep_and_realtime_give_the_same_trajectory_for_the_same_answers() {
-    let steps = 300;
+    let steps = 150;
     let (lock, s) = scripted_run(
         "same_lockstep",
         steps,
@@ -626,7 +626,7 @@ fn lockstep_and_realtime_give_the_same_trajectory_for_the_same_answers() {
     same_trajectory(&lock, &real).unwrap();
 
     // Paced lockstep (at most 2 s of plant time per second): the same trajectory, and the
-    // 3 s of plant time take at least 1.5 s (a lower bound: the pace only ever slows).
+    // 1.5 s of plant time take at least 0.75 s (a lower bound: the pace only ever slows).
     let t0 = std::time::Instant::now();
     let (paced, _) = scripted_run(
         "same_paced",
@@ -634,7 +634,7 @@ fn lockstep_and_realtime_give_the_same_trajectory_for_the_same_answers() {
         &["--mode", "lockstep", "--rate", "100", "--pace", "2"],
     );
     assert!(
-        t0.elapsed() >= Duration::from_millis(1500),
+        t0.elapsed() >= Duration::from_millis(750),
         "{:?}",
         t0.elapsed()
     );

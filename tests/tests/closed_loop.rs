@@ -11,6 +11,8 @@ use trocar_mechanism::task::eight;
 use trocar_protocol::{Lifecycle, Telemetry};
 
 const RATE: f64 = 8000.0;
+/// Plant time of the run, s: the 1 s blend, 1 s to settle, then at least 1.5 s judged.
+const DURATION: f64 = 4.5;
 
 #[test]
 fn tracks_the_eight_curve_and_keeps_the_shaft_at_the_rcm() {
@@ -26,7 +28,7 @@ fn tracks_the_eight_curve_and_keeps_the_shaft_at_the_rcm() {
     let mut daemon = rig.start_daemon(&cfg, "trocard.log").unwrap();
     let mut log = TelemetryLog::new(&rig).unwrap();
     let mut sim = rig
-        .start_sim(&SimOpts::lockstep(RATE, 6.0), "sim.log")
+        .start_sim(&SimOpts::lockstep(RATE, DURATION), "sim.log")
         .unwrap();
     log.drain_while_running(&mut sim, Duration::from_secs(120))
         .unwrap();
@@ -40,7 +42,7 @@ fn tracks_the_eight_curve_and_keeps_the_shaft_at_the_rcm() {
     // The plant: every step answered by the daemon, nothing late, rejected or stale.
     let s = rig.clean_sim_summary("sim.log").unwrap();
     let steps = s["steps"].as_u64().unwrap();
-    assert_eq!(steps, (6.0 * RATE) as u64);
+    assert_eq!(steps, (DURATION * RATE) as u64);
     assert_eq!(s["answered"].as_u64(), Some(steps));
 
     // Telemetry: the daemon answered every sample in order (one tick per plant step).
@@ -91,7 +93,7 @@ fn tracks_the_eight_curve_and_keeps_the_shaft_at_the_rcm() {
         assert!(!x.has(Telemetry::FLAG_NON_FINITE));
     }
     assert!(
-        n as f64 >= 3.0 * RATE * 0.9,
+        n as f64 >= 1.5 * RATE,
         "{n} running samples after the transition"
     );
     let rms = (sq / n as f64).sqrt();

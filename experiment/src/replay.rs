@@ -434,17 +434,17 @@ pub fn replay(
                 } else {
                     &sent_control
                 };
-                let res = c.set_torque_in_flight(&flight[..nq]).and_then(|_| {
-                    c.tick(&q, &qd, &r, t, period)
-                        .map(|o| (o.tau, o.tau_gravity))
-                });
+                let res = c
+                    .set_torque_in_flight(&flight[..nq])
+                    .and_then(|_| c.tick(&q, &qd, &r, t, period).map(|o| o.tau));
                 match res {
-                    Ok((tau, grav)) => {
+                    Ok(tau) => {
                         // As the daemon: the feed-forward is `g(q)` of the measured
                         // state; a law with its own gravity has its correction to it in
-                        // the control part (rate limited).
+                        // the control part (rate limited). Without it the controller runs
+                        // the mechanism without gravity: its torque is the control part.
                         for k in 0..nq {
-                            slot.tau[k] = tau[k] - if law_gravity { g[k] } else { grav[k] };
+                            slot.tau[k] = if law_gravity { tau[k] - g[k] } else { tau[k] };
                         }
                     }
                     Err(e) => {

@@ -25,6 +25,23 @@ fn single(mech: &str, gains: &str, end_s: f64) -> Schedule {
     }
 }
 
+/// The plain experiment's start pose (the relaxed pose of `m`) on `plant`.
+fn start_pose(
+    m: &std::sync::Arc<trocar_mechanism::Mechanism>,
+    g: &trocar_mechanism::GainSet,
+    plant: &PlantSpec,
+) -> Vec<f64> {
+    let cfg = ExperimentConfig {
+        duration: 0.1,
+        record: false,
+        ..ExperimentConfig::default()
+    };
+    run_on(m, g, &cfg, plant, &default_seed(), &mut |_| {})
+        .unwrap()
+        .summary
+        .start_q
+}
+
 /// One segment from t = 0 with no blend, the reference's transition equal to the plain
 /// run's ramp-in and figures at every sub-step: the tip RMS/max and RCM max equal the plain
 /// continuous run's (which computes gravity inside the mechanism instead of beside it, and
@@ -85,7 +102,7 @@ fn a_single_segment_replay_is_the_plain_continuous_run() {
 }
 
 /// The sampled replay at 1 kHz (one sample of delay, the implicit law with its disturbance
-/// estimate, gravity added beside the controller as the daemon does) stays close to the
+/// estimate and its own gravity, as the daemon runs it) stays close to the
 /// continuous replay of the same schedule on the rigid plant, as the in-process sampled
 /// runs do (`examples/wall_observer.rs`), and the schedule's swaps are applied at the
 /// scheduled plant times in both.
@@ -94,15 +111,7 @@ fn a_swap_is_applied_at_its_plant_time_continuous_and_sampled() {
     let model = common::panda();
     let (m, g) = common::case("prismatic_extension", "paper_pe_w20");
     let plant = PlantSpec::rigid(&model, true, true);
-    let cfg = ExperimentConfig {
-        duration: 0.1,
-        record: false,
-        ..ExperimentConfig::default()
-    };
-    let q0 = run_on(&m, &g, &cfg, &plant, &default_seed(), &mut |_| {})
-        .unwrap()
-        .summary
-        .start_q;
+    let q0 = start_pose(&m, &g, &plant);
     let schedule = Schedule {
         end_s: 2.0,
         segments: vec![
@@ -170,15 +179,7 @@ fn law_gravity_is_the_same_torque_in_continuous_time_only() {
     let model = common::panda();
     let (m, g) = common::case("relaxed_rcm", "paper_relaxed_rcm");
     let plant = PlantSpec::rigid(&model, true, true);
-    let cfg = ExperimentConfig {
-        duration: 0.1,
-        record: false,
-        ..ExperimentConfig::default()
-    };
-    let q0 = run_on(&m, &g, &cfg, &plant, &default_seed(), &mut |_| {})
-        .unwrap()
-        .summary
-        .start_q;
+    let q0 = start_pose(&m, &g, &plant);
     let schedule = single("relaxed_rcm", "paper_relaxed_rcm", 1.0);
     let run = |control, gravity| {
         let r = replay(

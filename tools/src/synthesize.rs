@@ -206,7 +206,7 @@ fn linearized(p: &Problem) -> Vec<LinearizedPose> {
     p.poses.iter().map(|d| d.linearized.clone()).collect()
 }
 
-fn check_rate(c: &Common) -> Result<()> {
+fn check_sampling(c: &Common) -> Result<()> {
     if let Some(r) = c.control_rate
         && !(r.is_finite() && r > 0.0)
     {
@@ -562,7 +562,7 @@ fn export_poses(
 pub fn run(args: Args) -> Result<()> {
     single_threaded_blas();
     let c = &args.common;
-    check_rate(c)?;
+    check_sampling(c)?;
     let w1s = parse_w1(&c.w1)?;
     let p = load_problem(c)?;
     let poses = linearized(&p);
@@ -742,7 +742,7 @@ pub(crate) fn track(args: &Args, p: &Problem, d: &Design) -> Result<Tracking> {
 pub fn check(args: CheckArgs) -> Result<()> {
     single_threaded_blas();
     let c = &args.common;
-    check_rate(c)?;
+    check_sampling(c)?;
     let w1s = parse_w1(&c.w1)?;
     let [w1] = w1s[..] else {
         bail!("gains check takes one --w1, got '{}'", c.w1);
